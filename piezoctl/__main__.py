@@ -1,0 +1,3 @@
+from piezoctl.cli import main
+
+main()

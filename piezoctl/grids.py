@@ -1,0 +1,96 @@
+"""Frequency grids for lightly damped systems and peak refinement (methods notes section 3).
+
+A log grid is seeded at every pole and zero magnitude with local spacing finer than a fraction of
+the damping ratio, so a resonance peak of a mode with damping zeta is sampled at relative steps of
+about ``zeta/8``; each candidate peak is then refined with a bounded scalar maximizer.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+
+
+def root_features(roots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Magnitudes and damping ratios of the nonzero roots."""
+    r = np.asarray(roots, complex).ravel()
+    r = r[np.isfinite(r) & (np.abs(r) > 0)]
+    mag = np.abs(r)
+    zeta = np.abs(r.real) / mag
+    return mag, zeta
+
+
+def seeded_grid(roots, delay: float = 0.0, per_decade: int = 60, span: float = 3.0,
+                zeta_min: float = 1e-5, local_points: int = 41, wmin=None, wmax=None
+                ) -> np.ndarray:
+    """Sorted positive frequency grid (rad/s) covering all poles/zeros in ``roots``.
+
+    Covers ``[min|r|/10^span, max|r|*10^span]`` (extended to ``100/delay``) with ``per_decade``
+    log points, plus ``local_points`` points at relative spacing ``zeta/8`` around each root
+    magnitude (capped at a total relative width of 2 decades/100).
+    """
+    mag, zeta = root_features(roots)
+    if delay > 0:
+        mag = np.append(mag, 1.0 / delay)
+        zeta = np.append(zeta, 1.0)
+    lo = (mag.min() if mag.size else 1.0) / 10 ** span if wmin is None else wmin
+    hi = (mag.max() if mag.size else 1.0) * 10 ** span if wmax is None else wmax
+    if delay > 0 and wmax is None:
+        hi = max(hi, 100.0 / delay)
+    n = max(int(np.ceil(np.log10(hi / lo) * per_decade)), 16)
+    parts = [np.logspace(np.log10(lo), np.log10(hi), n)]
+    half = (local_points - 1) // 2
+    for m, z in zip(mag, zeta):
+        z = max(z, zeta_min)
+        if z > 0.3:
+            continue  # well damped: the base grid resolves it
+        step = z / 8.0
+        offs = step * np.arange(-half, half + 1)
+        parts.append(m * np.exp(offs))
+        # a coarser skirt out to +-20 zeta so the shoulders of the peak are sampled too
+        parts.append(m * np.exp(np.linspace(-20 * z, 20 * z, local_points)))
+    w = np.unique(np.concatenate(parts))
+    return w[(w > 0) & np.isfinite(w)]
+
+
+def band_grid(mag_lo: float, mag_hi: float, zeta: float, pad: float = 20.0) -> np.ndarray:
+    """Points covering a band of resonance frequencies [mag_lo, mag_hi] at spacing zeta/8."""
+    zeta = max(zeta, 1e-5)
+    lo = mag_lo * np.exp(-pad * zeta)
+    hi = mag_hi * np.exp(pad * zeta)
+    n = int(np.ceil(np.log(hi / lo) / (zeta / 8.0))) + 1
+    return np.exp(np.linspace(np.log(lo), np.log(hi), min(n, 20000)))
+
+
+def refine_max(f, w: np.ndarray, values: np.ndarray, n_peaks: int = 4, xatol: float = 1e-10
+               ) -> tuple[float, float]:
+    """Refine the largest local maxima of a sampled scalar function ``f(w)``.
+
+    ``values = f(w)`` on the sorted grid ``w``; the ``n_peaks`` largest local maxima are refined by
+    bounded Brent maximization in log w between their neighbours. Returns (max, argmax).
+    """
+    values = np.asarray(values, float)
+    n = len(w)
+    best_i = int(np.argmax(values))
+    best_v, best_w = float(values[best_i]), float(w[best_i])
+    interior = np.flatnonzero((values[1:-1] >= values[:-2]) & (values[1:-1] >= values[2:])) + 1
+    cand = set(interior.tolist())
+    cand.add(best_i)
+    order = sorted(cand, key=lambda i: -values[i])[:n_peaks]
+    for i in order:
+        a = w[max(i - 1, 0)]
+        b = w[min(i + 1, n - 1)]
+        a = max(a, b * 1e-6)  # log-scale search: keep w = 0 out (it is sampled exactly)
+        if b <= a:
+            continue
+        res = minimize_scalar(lambda x: -float(f(np.exp(x))), bounds=(np.log(a), np.log(b)),
+                              method="bounded", options={"xatol": xatol})
+        v = -float(res.fun)
+        if v > best_v:
+            best_v, best_w = v, float(np.exp(res.x))
+    return best_v, best_w
+
+
+def refine_min(f, w, values, n_peaks: int = 4, xatol: float = 1e-10) -> tuple[float, float]:
+    v, x = refine_max(lambda z: -f(z), w, -np.asarray(values, float), n_peaks, xatol)
+    return -v, x

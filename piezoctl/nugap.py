@@ -1,0 +1,460 @@
+"""Vinnicombe nu-gap metric, eq. (4) of the paper, and its worst case over a parameter box (7).
+
+``d(P1, P2) = sup_w k(P1(jw), P2(jw))`` if the winding condition holds, else 1, with the chordal
+distance ``k(p1, p2) = |p1 - p2| / (sqrt(1+|p1|^2) sqrt(1+|p2|^2))`` and the winding condition
+
+    g = 1 + P2~ P1 has no zero on the imaginary axis, and wno(g) + eta(P1) - eta(P2) - eta0(P2) = 0
+
+(methods notes section 1). Chordal distances are computed from homogeneous pairs (n, d), so they
+are exact at poles, at w = 0 and at w = inf.
+
+Guarantee: a controller K with b(P1, K) > d(P1, P2) stabilizes P2, and
+arcsin b(P2, K) >= arcsin b(P1, K) - arcsin d(P1, P2) (Vinnicombe 2001, Theorem 3.8).
+
+References
+----------
+G. Vinnicombe, *Uncertainty and Feedback: H-infinity loop-shaping and the nu-gap metric*,
+Imperial College Press, 2001, chapters 3 and 4.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from piezoctl.errors import InputError
+from piezoctl.expr import RationalBatch, poly_add, poly_mul
+from piezoctl.family import Box, Family, batch_pairs
+from piezoctl.hka import hka
+from piezoctl.grids import band_grid, refine_max, root_features, seeded_grid
+from piezoctl.roots import batch_roots, mirror, rhp_count
+from piezoctl.system import DelayTF, as_system
+
+SAME_DELAY_TOL = 1e-15
+
+
+def chordal(p1, p2) -> np.ndarray:
+    """Pointwise chordal distance of complex gains (inf allowed)."""
+    p1 = np.asarray(p1, complex)
+    p2 = np.asarray(p2, complex)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        k = np.abs(p1 - p2) / np.sqrt((1 + np.abs(p1) ** 2) * (1 + np.abs(p2) ** 2))
+        inf1, inf2 = np.isinf(p1), np.isinf(p2)
+        k = np.where(inf1 & ~inf2, 1 / np.sqrt(1 + np.abs(p2) ** 2), k)
+        k = np.where(inf2 & ~inf1, 1 / np.sqrt(1 + np.abs(p1) ** 2), k)
+        k = np.where(inf1 & inf2, 0.0, k)
+    return k
+
+
+def chordal_pairs(n1, d1, n2, d2) -> np.ndarray:
+    """Chordal distance from homogeneous pairs p = n/d (exact where d = 0)."""
+    num = np.abs(n1 * d2 - n2 * d1)
+    den = np.sqrt((np.abs(n1) ** 2 + np.abs(d1) ** 2) * (np.abs(n2) ** 2 + np.abs(d2) ** 2))
+    return num / den
+
+
+@dataclass(frozen=True)
+class NugapResult:
+    """nu-gap of a pair of systems.
+
+    ``value`` is d(P1, P2); ``chordal_sup`` the supremum of the chordal distance (equal to
+    ``value`` when ``winding_ok``, otherwise ``value`` is 1); ``peak_frequency`` the frequency of
+    that supremum in rad/s (``inf`` for w -> inf).
+    """
+
+    value: float
+    winding_ok: bool
+    peak_frequency: float
+    chordal_sup: float
+    method: str
+    winding: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"nugap": self.value, "winding_ok": self.winding_ok,
+                "peak_frequency": self.peak_frequency, "chordal_sup": self.chordal_sup,
+                "method": self.method, "winding": self.winding}
+
+
+# --- winding condition -----------------------------------------------------------------
+def _winding_rational(n1, d1, n2, d2, p1inf, p2inf) -> tuple[np.ndarray, dict]:
+    """Algebraic winding test for batches (rows) of rational P1 = n1/d1 and P2 = n2/d2.
+
+    Polynomials are arrays of shape (B, k). Returns (ok (B,), detail of the first row).
+    """
+    A = poly_mul(mirror(d2), d1)
+    num_g = poly_add(A, poly_mul(mirror(n2), n1))
+    z_rhp, z_axis = rhp_count(num_g)
+    p_rhp, _ = rhp_count(A)
+    eta1, _ = rhp_count(d1)
+    eta2, eta02 = rhp_count(d2)
+    wno = z_rhp - p_rhp
+    ginf = 1 + np.conj(p2inf) * p1inf
+    ok = (z_axis == 0) & (wno + eta1 - eta2 - eta02 == 0) & (np.abs(ginf) > 1e-12)
+    detail = {"wno": int(wno[0]), "eta_P1": int(eta1[0]), "eta_P2": int(eta2[0]),
+              "eta0_P2": int(eta02[0]), "g_zeros_on_axis": int(z_axis[0])}
+    return ok, detail
+
+
+def _pinf(r: RationalBatch) -> np.ndarray:
+    if r.num.shape[1] == r.den.shape[1]:
+        return r.num[:, 0] / r.den[:, 0]
+    return np.zeros(r.num.shape[0])
+
+
+def _continuous_phase(x: np.ndarray) -> np.ndarray:
+    return np.unwrap(np.angle(x), axis=-1)
+
+
+def _winding_grid(n1, d1, n2, d2, w, r1: RationalBatch, r2: RationalBatch) -> tuple[np.ndarray,
+                                                                                       dict]:
+    """Winding test from a frequency sweep (used when the delays differ).
+
+    g = (conj(d2) d1 + conj(n2) n1) / (conj(d2) d1) on the grid w > 0 (pairs include delays).
+    wno = -(2 * dphase(0+ -> inf) - l*pi) / (2 pi), l = order of the pole of g at s = 0
+    (indentation into the right half plane).
+    """
+    N = np.conj(d2) * d1 + np.conj(n2) * n1
+    D = np.conj(d2) * d1
+    dphase = (_continuous_phase(N)[:, -1] - _continuous_phase(N)[:, 0]
+              - (_continuous_phase(D)[:, -1] - _continuous_phase(D)[:, 0]))
+    # pole order of g at s = 0: zeros at s = 0 of d1(s) d2(-s)
+    l0 = _zero_roots(r1.den) + _zero_roots(r2.den)
+    l0 = l0 - np.minimum(l0, _zero_roots(r1.num) + _zero_roots(r2.num))
+    wno_f = -(2 * dphase - l0 * np.pi) / (2 * np.pi)
+    wno = np.rint(wno_f).astype(int)
+    eta1, _ = rhp_count(r1.den)
+    eta2, eta02 = rhp_count(r2.den)
+    gmin = np.min(np.abs(N) / np.maximum(np.abs(D), 1e-300), axis=1)
+    ok = (np.abs(wno_f - wno) < 0.25) & (wno + eta1 - eta2 - eta02 == 0) & (gmin > 1e-9)
+    detail = {"wno": int(wno[0]), "eta_P1": int(eta1[0]), "eta_P2": int(eta2[0]),
+              "eta0_P2": int(eta02[0]), "wno_float": float(wno_f[0])}
+    return ok, detail
+
+
+def _zero_roots(c: np.ndarray) -> np.ndarray:
+    """Multiplicity of the root s = 0 of each row (trailing exact zeros)."""
+    c = np.atleast_2d(c)
+    nz = c != 0
+    out = np.zeros(c.shape[0], int)
+    for k in range(c.shape[1] - 1, 0, -1):
+        mask = ~nz[:, k] & (out == c.shape[1] - 1 - k)
+        out = out + mask
+    return out
+
+
+def _batch_of(G: DelayTF) -> RationalBatch:
+    return RationalBatch(G.num[None, :], G.den[None, :], np.array([G.delay]))
+
+
+# --- the pair nu-gap -------------------------------------------------------------------
+def nugap(P1, P2, *, method: str = "auto", per_decade: int = 60) -> NugapResult:
+    """Vinnicombe nu-gap d(P1, P2) of two SISO systems (eq. 4).
+
+    Parameters
+    ----------
+    P1, P2 : DelayTF, control.TransferFunction or expression string
+    method : {"auto", "grid", "ncf"}
+        ``auto``: exact winding test and a seeded, refined frequency grid for the supremum;
+        with equal delays the delay drops out exactly; with different delays the winding number
+        comes from the frequency sweep (phase of g unwrapped on an adaptively refined grid).
+        ``ncf``: for rational systems (or equal delays), the supremum as the exact H-infinity
+        norm of (n1 d2 - n2 d1)/(m1 m2) with normalized coprime factors (python-control
+        ``linfnorm``, SLICOT AB13DD); an independent check of the grid method.
+
+    Examples
+    --------
+    >>> round(nugap("100/(2s+1)", "100/(2s-1)").value, 6)   # 200/10001
+    0.019998
+    """
+    G1 = as_system(P1, "P1").minreal()
+    G2 = as_system(P2, "P2").minreal()
+    same = abs(G1.delay - G2.delay) <= SAME_DELAY_TOL * max(1.0, G1.delay)
+    if method not in ("auto", "grid", "ncf"):
+        raise InputError(f"nugap method must be auto, grid or ncf, got {method!r}")
+    if method == "ncf":
+        if not same:
+            raise InputError("nugap method 'ncf' needs equal delays (the delay then drops out)")
+        return _nugap_ncf(G1, G2)
+    if same and method == "auto":
+        R1, R2 = G1.rational(), G2.rational()
+        ok, detail = _winding_rational(R1.num[None], R1.den[None], R2.num[None], R2.den[None],
+                                       _pinf(_batch_of(R1)), _pinf(_batch_of(R2)))
+        sup, wpk = _chordal_sup(R1, R2, per_decade)
+        ok = bool(ok[0])
+        return NugapResult(sup if ok else 1.0, ok, wpk, sup,
+                           "exact winding test; supremum on a seeded, refined frequency grid",
+                           detail)
+    # different delays (or forced grid method): frequency sweep
+    w = _sweep_grid(G1, G2, per_decade)
+    r1, r2 = _batch_of(G1), _batch_of(G2)
+    n1, d1 = batch_pairs(r1, w)
+    n2, d2 = batch_pairs(r2, w)
+    ok, detail = _winding_grid(n1, d1, n2, d2, w, r1, r2)
+    sup, wpk = _chordal_sup(G1, G2, per_decade, grid=w)
+    ok = bool(ok[0])
+    return NugapResult(sup if ok else 1.0, ok, wpk, sup,
+                       "winding number from a frequency sweep (delays differ); supremum on a "
+                       "seeded, refined frequency grid", detail)
+
+
+def _roots_of(*systems: DelayTF) -> np.ndarray:
+    parts = [np.concatenate([S.poles(), S.zeros()]) for S in systems]
+    return np.concatenate(parts) if parts else np.zeros(0)
+
+
+def _chordal_sup(G1: DelayTF, G2: DelayTF, per_decade: int, grid=None) -> tuple[float, float]:
+    if grid is None:
+        dmax = max(G1.delay, G2.delay) if G1.delay != G2.delay else 0.0
+        grid = seeded_grid(_roots_of(G1, G2), delay=dmax, per_decade=per_decade)
+
+    def k_of(w):
+        n1, d1 = G1.pair(w)
+        n2, d2 = G2.pair(w)
+        return chordal_pairs(n1, d1, n2, d2)
+
+    vals = k_of(grid)
+    sup, wpk = refine_max(k_of, grid, vals, n_peaks=6)
+    k0 = float(k_of(np.array([0.0]))[0])
+    if k0 >= sup:
+        sup, wpk = k0, 0.0
+    if G1.delay == G2.delay:
+        (a1, b1), (a2, b2) = G1.pair_at_infinity(), G2.pair_at_infinity()
+        kinf = float(chordal_pairs(a1, b1, a2, b2))
+        if kinf > sup:
+            sup, wpk = kinf, np.inf
+    return float(sup), float(wpk)
+
+
+def _sweep_grid(G1: DelayTF, G2: DelayTF, per_decade: int) -> np.ndarray:
+    """Grid for the winding sweep: seeded, then refined until phase steps of g are < pi/8."""
+    T = max(G1.delay, G2.delay)
+    w = seeded_grid(_roots_of(G1, G2), delay=T, per_decade=per_decade, span=4)
+    for _ in range(12):
+        n1, d1 = G1.pair(w)
+        n2, d2 = G2.pair(w)
+        N = np.conj(d2) * d1 + np.conj(n2) * n1
+        D = np.conj(d2) * d1
+        jump = (np.abs(np.diff(np.unwrap(np.angle(N)))) > np.pi / 8) | (
+            np.abs(np.diff(np.unwrap(np.angle(D)))) > np.pi / 8)
+        if not jump.any():
+            break
+        mids = np.sqrt(w[:-1][jump] * w[1:][jump])
+        w = np.unique(np.concatenate([w, mids]))
+    return w
+
+
+def spectral_factor(n: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Hurwitz polynomial m with |m(jw)|^2 = |n(jw)|^2 + |d(jw)|^2 (normalized coprime factors)."""
+    q = np.polyadd(np.polymul(n, mirror(n)), np.polymul(d, mirror(d)))
+    r = np.roots(q)
+    lhp = r[r.real < 0]
+    if 2 * len(lhp) != len(q) - 1:
+        raise InputError("spectral factorization failed (roots on the imaginary axis)")
+    m = np.real(np.poly(lhp))
+    w0 = 1.0 + float(np.max(np.abs(r))) if r.size else 1.0
+    target = np.polyval(q, 1j * w0).real
+    return m * np.sqrt(target / abs(np.polyval(m, 1j * w0)) ** 2)
+
+
+def _nugap_ncf(G1: DelayTF, G2: DelayTF) -> NugapResult:
+    import control
+
+    R1, R2 = G1.rational(), G2.rational()
+    ok, detail = _winding_rational(R1.num[None], R1.den[None], R2.num[None], R2.den[None],
+                                   _pinf(_batch_of(R1)), _pinf(_batch_of(R2)))
+    m1 = spectral_factor(R1.num, R1.den)
+    m2 = spectral_factor(R2.num, R2.den)
+    num = np.polysub(np.polymul(R1.num, R2.den), np.polymul(R2.num, R1.den))
+    den = np.polymul(m1, m2)
+    if np.all(num == 0):
+        sup, wpk = 0.0, 0.0
+    else:
+        H = control.tf(num, den)
+        sup, wpk = control.linfnorm(H, tol=1e-12)
+        sup, wpk = float(sup), float(wpk)
+    ok = bool(ok[0])
+    return NugapResult(sup if ok else 1.0, ok, wpk, sup,
+                       "exact winding test; supremum as the H-infinity norm of the normalized "
+                       "coprime factor product (SLICOT AB13DD)", detail)
+
+
+# --- batches and the worst case over a box -------------------------------------------------
+def family_grid(systems: list[DelayTF], family: Family, box: Box, per_decade: int = 60,
+                n_grid: int = 3) -> np.ndarray:
+    """Frequency grid for a family over a box: seeded at the poles/zeros of ``systems`` and of a
+    3^n grid of family members, plus dense bands over the range each lightly damped root moves.
+    """
+    r = family.batch(box.grid(n_grid))
+    allroots = [_roots_of(*systems)]
+    pole_mag, pole_zeta = [], []
+    for c in (r.num, r.den):
+        if c.shape[1] > 1:
+            roots = batch_roots(c)
+            roots = np.concatenate([np.ravel(x) for x in roots]) if isinstance(roots, list) \
+                else roots
+            allroots.append(np.ravel(roots))
+            if not isinstance(roots, list):
+                # track each root across the box (sort by imaginary part within a member)
+                srt = np.sort_complex(roots)
+                mag, zeta = np.abs(srt), np.abs(srt.real) / np.maximum(np.abs(srt), 1e-300)
+                pole_mag.append(mag)
+                pole_zeta.append(zeta)
+    roots = np.concatenate(allroots)
+    delays = [S.delay for S in systems] + list(r.delay)
+    dmax = max(delays) if np.ptp(delays) > 0 else 0.0
+    parts = [seeded_grid(roots, delay=dmax, per_decade=per_decade)]
+    for mag, zeta in zip(pole_mag, pole_zeta):
+        for j in range(mag.shape[1]):
+            zj = float(np.min(zeta[:, j]))
+            if 0 < zj < 0.3 and np.all(mag[:, j] > 0):
+                parts.append(band_grid(float(mag[:, j].min()), float(mag[:, j].max()), zj))
+    w = np.unique(np.concatenate(parts))
+    return np.concatenate([[0.0], w])
+
+
+@dataclass
+class BatchNugap:
+    values: np.ndarray
+    winding_ok: np.ndarray
+    peak_frequency: np.ndarray
+    chordal_sup: np.ndarray
+
+
+def nugap_batch(reference: DelayTF, others: RationalBatch, w: np.ndarray,
+                ref_pairs=None) -> BatchNugap:
+    """nu-gaps d(reference, others[b]) for a batch, on the fixed grid ``w`` (no refinement).
+
+    Vectorized over (batch x frequency). The winding test is algebraic when every delay in the
+    batch equals the reference delay, else from the sweep on ``w``.
+    """
+    ref = _batch_of(reference)
+    n1, d1 = ref_pairs if ref_pairs is not None else batch_pairs(ref, w)
+    n2, d2 = batch_pairs(others, w)
+    k = chordal_pairs(n1, d1, n2, d2)
+    i = np.argmax(k, axis=1)
+    sup = k[np.arange(k.shape[0]), i]
+    wpk = w[i]
+    same = np.all(np.abs(others.delay - reference.delay) <= SAME_DELAY_TOL * max(1.0,
+                                                                                reference.delay))
+    if same:
+        pinf_ref = _pinf(ref)
+        pinf_o = _pinf(others)
+        kinf = chordal_pairs(pinf_o, 1.0, pinf_ref, 1.0)
+        better = kinf > sup
+        sup = np.where(better, kinf, sup)
+        wpk = np.where(better, np.inf, wpk)
+        B = others.num.shape[0]
+        ok, _ = _winding_rational(others.num, others.den,
+                                  np.broadcast_to(ref.num, (B, ref.num.shape[1])),
+                                  np.broadcast_to(ref.den, (B, ref.den.shape[1])),
+                                  pinf_o, pinf_ref)
+    else:
+        wp = w[w > 0]
+        a1, b1 = batch_pairs(others, wp)
+        a2, b2 = batch_pairs(ref, wp)
+        B = others.num.shape[0]
+        ok, _ = _winding_grid(a1, b1, np.broadcast_to(a2, a1.shape), np.broadcast_to(b2, b1.shape),
+                              wp, others, RationalBatch(np.repeat(ref.num, B, 0),
+                                                        np.repeat(ref.den, B, 0),
+                                                        np.repeat(ref.delay, B)))
+    return BatchNugap(np.where(ok, sup, 1.0), ok, wpk, sup)
+
+
+@dataclass(frozen=True)
+class WorstCaseNugap:
+    """Worst case of d(nominal, G(theta)) over a parameter box (problem 7).
+
+    A value found by search (every vertex plus HKA over the interior, refined on the final
+    candidates), hence a lower bound on the true maximum, not a proof.
+    """
+
+    value: float
+    theta: dict
+    winding_ok: bool
+    peak_frequency: float
+    n_evaluations: int
+    vertex_max: float
+    vertex_theta: dict
+    hka_value: float
+    method: str = ("search: all box vertices + HKA over the interior, best candidates refined; "
+                   "a value found by search, not a certificate")
+    history: list = field(default_factory=list, repr=False)
+
+    def to_dict(self) -> dict:
+        return {"worst_nugap": self.value, "theta": self.theta, "winding_ok": self.winding_ok,
+                "peak_frequency": self.peak_frequency, "n_evaluations": self.n_evaluations,
+                "vertex_max": self.vertex_max, "vertex_theta": self.vertex_theta,
+                "hka_value": self.hka_value, "method": self.method, "certified": False}
+
+
+def worst_case_nugap(nominal, family: Family, box: Box, *, n_samples: int = 50,
+                     n_best: int = 3, alpha: float = 0.3, max_iter: int = 60, seed=0,
+                     grid: np.ndarray | None = None, transform=None) -> WorstCaseNugap:
+    """Maximize d(nominal, G(theta) T) over theta in ``box`` (problem 7 of the paper).
+
+    Parameters
+    ----------
+    nominal : DelayTF or expression
+    family : Family
+        Plants G(theta); ``box`` gives the bounds of its parameter vector.
+    transform : DelayTF, optional
+        A fixed factor applied to every member (the shaping filter F of problem 13:
+        ``d(G(theta) F, nominal)``).
+    seed : int
+        Seed of the HKA search; same seed, same result.
+
+    Returns
+    -------
+    WorstCaseNugap
+        Maximum found, maximizing theta, evaluation count. Every vertex is evaluated, then HKA
+        searches the interior; the best vertex and the HKA optimum are refined with the pair
+        :func:`nugap` (seeded grid + peak refinement).
+    """
+    G0 = as_system(nominal, "nominal")
+    if tuple(box.names) != tuple(family.names):
+        raise InputError("box and family must list the same parameters in the same order")
+
+    def members(theta) -> RationalBatch:
+        r = family.batch(theta)
+        if transform is not None:
+            r = RationalBatch(poly_mul(r.num, transform.num[None]),
+                              poly_mul(r.den, transform.den[None]), r.delay + transform.delay)
+        return r
+
+    if grid is None:
+        extra = [G0] + ([transform] if transform is not None else [])
+        grid = family_grid(extra, family, box)
+    ref_pairs = batch_pairs(_batch_of(G0), grid)
+
+    def batch_values(theta):
+        return nugap_batch(G0, members(theta), grid, ref_pairs=ref_pairs).values
+
+    V = box.vertices()
+    vvals = batch_values(V)
+    iv = int(np.argmax(vvals))
+    nfev = len(V)
+    free = box.upper > box.lower
+    if np.any(free):
+        res = hka(batch_values, np.column_stack([box.lower, box.upper]), n_samples=n_samples,
+                  n_best=n_best, alpha=alpha, max_iter=max_iter, seed=seed, maximize=True,
+                  x0=V[iv])
+        nfev += res.nfev
+        cand = [V[iv], res.x]
+        hka_value, history = res.fun, res.history
+    else:
+        cand, hka_value, history = [V[iv]], float(vvals[iv]), []
+    best = None
+    for th in cand:
+        r = members(np.asarray(th)[None])
+        member = DelayTF(r.num[0], r.den[0], float(r.delay[0]))
+        nr = nugap(G0, member)
+        nfev += 1
+        if best is None or nr.value > best[0].value:
+            best = (nr, th)
+    nr, th = best
+    return WorstCaseNugap(value=nr.value, theta=box.as_dict(th), winding_ok=nr.winding_ok,
+                          peak_frequency=nr.peak_frequency, n_evaluations=int(nfev),
+                          vertex_max=float(vvals[iv]), vertex_theta=box.as_dict(V[iv]),
+                          hka_value=float(hka_value), history=history)
+
