@@ -121,7 +121,10 @@ def hka(cost: Callable[[np.ndarray], np.ndarray | tuple[np.ndarray, np.ndarray]]
 
     def to_x(u: np.ndarray) -> np.ndarray:
         z = llo + u * width
-        return np.where(logs, np.exp(z), z)
+        if logs.any():
+            z = z.copy()
+            z[..., logs] = np.exp(z[..., logs])
+        return z
 
     def to_u(x: np.ndarray) -> np.ndarray:
         z = np.where(logs, np.log(np.where(logs, x, 1.0)), x)

@@ -19,6 +19,7 @@ Imperial College Press, 2001, chapters 3 and 4.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -85,9 +86,14 @@ def _winding_rational(n1, d1, n2, d2, p1inf, p2inf) -> tuple[np.ndarray, dict]:
     A = poly_mul(mirror(d2), d1)
     num_g = poly_add(A, poly_mul(mirror(n2), n1))
     z_rhp, z_axis = rhp_count(num_g)
-    p_rhp, _ = rhp_count(A)
-    eta1, _ = rhp_count(d1)
-    eta2, eta02 = rhp_count(d2)
+    eta1, eta01 = rhp_count(d1)
+    if d2.shape[0] > 1 and np.all(d2 == d2[:1]):  # one reference for the whole batch
+        e2, e02 = rhp_count(d2[:1])
+        eta2, eta02 = np.repeat(e2, d2.shape[0]), np.repeat(e02, d2.shape[0])
+    else:
+        eta2, eta02 = rhp_count(d2)
+    # RHP roots of d2(-s) d1(s): the LHP roots of d2 plus the RHP roots of d1 (no root finding)
+    p_rhp = (d2.shape[1] - 1 - eta2 - eta02) + eta1
     wno = z_rhp - p_rhp
     ginf = 1 + np.conj(p2inf) * p1inf
     ok = (z_axis == 0) & (wno + eta1 - eta2 - eta02 == 0) & (np.abs(ginf) > 1e-12)
@@ -251,7 +257,7 @@ def spectral_factor(n: np.ndarray, d: np.ndarray) -> np.ndarray:
     lhp = r[r.real < 0]
     if 2 * len(lhp) != len(q) - 1:
         raise InputError("spectral factorization failed (roots on the imaginary axis)")
-    m = np.real(np.poly(lhp))
+    m = np.atleast_1d(np.real(np.poly(lhp)))
     w0 = 1.0 + float(np.max(np.abs(r))) if r.size else 1.0
     target = np.polyval(q, 1j * w0).real
     return m * np.sqrt(target / abs(np.polyval(m, 1j * w0)) ** 2)
@@ -271,7 +277,9 @@ def _nugap_ncf(G1: DelayTF, G2: DelayTF) -> NugapResult:
         sup, wpk = 0.0, 0.0
     else:
         H = control.tf(num, den)
-        sup, wpk = control.linfnorm(H, tol=1e-12)
+        # tol=1e-12 is a trap: AB13DD then sometimes returns |D| instead of the peak (seen on
+        # a biproper H with a zero at s=0); 1e-9 is the relative accuracy actually reached.
+        sup, wpk = control.linfnorm(H, tol=1e-9)
         sup, wpk = float(sup), float(wpk)
     ok = bool(ok[0])
     return NugapResult(sup if ok else 1.0, ok, wpk, sup,
@@ -282,35 +290,114 @@ def _nugap_ncf(G1: DelayTF, G2: DelayTF) -> NugapResult:
 # --- batches and the worst case over a box -------------------------------------------------
 def family_grid(systems: list[DelayTF], family: Family, box: Box, per_decade: int = 60,
                 n_grid: int = 3) -> np.ndarray:
-    """Frequency grid for a family over a box: seeded at the poles/zeros of ``systems`` and of a
-    3^n grid of family members, plus dense bands over the range each lightly damped root moves.
+    """Frequency grid for a family over a box.
+
+    Seeded (methods notes section 3) at the poles and zeros of ``systems`` and of the box-centre
+    member, plus, for every lightly damped root of the family, a band at spacing zeta_min/8 over
+    the range of magnitudes that root takes on a ``n_grid``^n grid of the box (a resonance moves
+    with theta; the band follows it). Starts at w = 0.
     """
     r = family.batch(box.grid(n_grid))
-    allroots = [_roots_of(*systems)]
-    pole_mag, pole_zeta = [], []
+    center = family.member(box.center)
+    parts_roots = [_roots_of(*systems, center)]
+    bands = []
     for c in (r.num, r.den):
-        if c.shape[1] > 1:
-            roots = batch_roots(c)
-            roots = np.concatenate([np.ravel(x) for x in roots]) if isinstance(roots, list) \
-                else roots
-            allroots.append(np.ravel(roots))
-            if not isinstance(roots, list):
-                # track each root across the box (sort by imaginary part within a member)
-                srt = np.sort_complex(roots)
-                mag, zeta = np.abs(srt), np.abs(srt.real) / np.maximum(np.abs(srt), 1e-300)
-                pole_mag.append(mag)
-                pole_zeta.append(zeta)
-    roots = np.concatenate(allroots)
-    delays = [S.delay for S in systems] + list(r.delay)
-    dmax = max(delays) if np.ptp(delays) > 0 else 0.0
-    parts = [seeded_grid(roots, delay=dmax, per_decade=per_decade)]
-    for mag, zeta in zip(pole_mag, pole_zeta):
+        if c.shape[1] <= 1:
+            continue
+        roots = batch_roots(c)
+        if isinstance(roots, list):  # degree changes inside the box: seed every member
+            parts_roots.append(np.concatenate(roots))
+            continue
+        srt = np.sort_complex(roots)  # track each root across the box
+        mag = np.abs(srt)
+        zeta = np.abs(srt.real) / np.maximum(mag, 1e-300)
         for j in range(mag.shape[1]):
             zj = float(np.min(zeta[:, j]))
             if 0 < zj < 0.3 and np.all(mag[:, j] > 0):
-                parts.append(band_grid(float(mag[:, j].min()), float(mag[:, j].max()), zj))
-    w = np.unique(np.concatenate(parts))
+                bands.append(band_grid(float(mag[:, j].min()), float(mag[:, j].max()), zj))
+            elif zj == 0 or not np.all(mag[:, j] > 0):
+                parts_roots.append(srt[:, j])
+    roots = np.concatenate(parts_roots)
+    delays = [S.delay for S in systems] + list(r.delay)
+    dmax = max(delays) if np.ptp(delays) > 0 else 0.0
+    w = np.unique(np.concatenate([seeded_grid(roots, delay=dmax, per_decade=per_decade)]
+                                 + bands))
     return np.concatenate([[0.0], w])
+
+
+def _powers(w: np.ndarray, n: int, scale_deg: int) -> tuple[np.ndarray, np.ndarray]:
+    """Real and imaginary parts of (jw)^k, k = 0..n-1, scaled by (1+w)^-scale_deg: (n, nw)."""
+    sc = (1.0 + w) ** (-float(scale_deg))
+    R = np.zeros((n, len(w)))
+    I = np.zeros((n, len(w)))
+    wk = sc.copy()
+    for k in range(n):
+        if k % 4 == 0:
+            R[k] = wk
+        elif k % 4 == 1:
+            I[k] = wk
+        elif k % 4 == 2:
+            R[k] = -wk
+        else:
+            I[k] = -wk
+        wk = wk * w
+    return R, I
+
+
+def chordal_max_rational(ref_num, ref_den, num, den, w, chunk: int = 64):
+    """max over the grid of the chordal distance between a reference and a batch, rational parts.
+
+    Real arithmetic only: polynomial values as matrix products (coefficients x powers of w),
+    processed in row chunks that stay in cache. Exact with equal delays (the delay cancels).
+    Returns (max value (B,), index of the maximizing frequency (B,)).
+    """
+    deg = max(ref_den.shape[-1], den.shape[1], ref_num.shape[-1], num.shape[1]) - 1
+    R, I = _powers(w, deg + 1, deg)
+
+    def re_im(c):
+        ca = c[..., ::-1]
+        k = ca.shape[-1]
+        return ca @ R[:k], ca @ I[:k]
+
+    n1r, n1i = re_im(np.atleast_2d(ref_num))
+    d1r, d1i = re_im(np.atleast_2d(ref_den))
+    N1 = n1r ** 2 + n1i ** 2 + d1r ** 2 + d1i ** 2
+    B = num.shape[0]
+    vmax = np.empty(B)
+    imax = np.empty(B, dtype=int)
+
+    def block(a: int):
+        b = min(a + chunk, B)
+        n2r, n2i = re_im(num[a:b])
+        d2r, d2i = re_im(den[a:b])
+        xr = n1r * d2r - n1i * d2i - n2r * d1r + n2i * d1i
+        xi = n1r * d2i + n1i * d2r - n2r * d1i - n2i * d1r
+        k2 = (xr * xr + xi * xi) / ((n2r * n2r + n2i * n2i + d2r * d2r + d2i * d2i) * N1)
+        i = np.argmax(k2, axis=1)
+        imax[a:b] = i
+        vmax[a:b] = np.sqrt(k2[np.arange(b - a), i])
+
+    starts = range(0, B, chunk)
+    if B >= 4 * chunk and _THREADS > 1:
+        # numpy releases the GIL inside ufunc loops: chunks run in parallel on the cores
+        list(_executor().map(block, starts))
+    else:
+        for a in starts:
+            block(a)
+    return vmax, imax
+
+
+_THREADS = min(4, os.cpu_count() or 1)
+_POOL = None
+
+
+def _executor():
+    global _POOL
+    if _POOL is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _POOL = ThreadPoolExecutor(max_workers=_THREADS, thread_name_prefix="piezoctl")
+    return _POOL
 
 
 @dataclass
@@ -329,14 +416,17 @@ def nugap_batch(reference: DelayTF, others: RationalBatch, w: np.ndarray,
     batch equals the reference delay, else from the sweep on ``w``.
     """
     ref = _batch_of(reference)
-    n1, d1 = ref_pairs if ref_pairs is not None else batch_pairs(ref, w)
-    n2, d2 = batch_pairs(others, w)
-    k = chordal_pairs(n1, d1, n2, d2)
-    i = np.argmax(k, axis=1)
-    sup = k[np.arange(k.shape[0]), i]
-    wpk = w[i]
     same = np.all(np.abs(others.delay - reference.delay) <= SAME_DELAY_TOL * max(1.0,
                                                                                 reference.delay))
+    if same:
+        sup, i = chordal_max_rational(ref.num, ref.den, others.num, others.den, w)
+    else:
+        n1, d1 = ref_pairs if ref_pairs is not None else batch_pairs(ref, w)
+        n2, d2 = batch_pairs(others, w)
+        k = chordal_pairs(n1, d1, n2, d2)
+        i = np.argmax(k, axis=1)
+        sup = k[np.arange(k.shape[0]), i]
+    wpk = w[i]
     if same:
         pinf_ref = _pinf(ref)
         pinf_o = _pinf(others)
@@ -425,10 +515,9 @@ def worst_case_nugap(nominal, family: Family, box: Box, *, n_samples: int = 50,
     if grid is None:
         extra = [G0] + ([transform] if transform is not None else [])
         grid = family_grid(extra, family, box)
-    ref_pairs = batch_pairs(_batch_of(G0), grid)
 
     def batch_values(theta):
-        return nugap_batch(G0, members(theta), grid, ref_pairs=ref_pairs).values
+        return nugap_batch(G0, members(theta), grid).values
 
     V = box.vertices()
     vvals = batch_values(V)

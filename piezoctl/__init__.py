@@ -1,0 +1,29 @@
+"""piezoctl: robust structured control design for uncertain piezoelectric microactuators.
+
+Implements the method of "Robust Structured Controllers for Uncertain Piezoelectric
+Microactuators" (shaping filter + nu-gap + HKA-tuned PID). Library first: every stage is a
+function returning a result dataclass; the ``piezoctl`` command line is a thin layer over them.
+"""
+
+__version__ = "0.1.0"
+
+_EXPORTS = {
+    "DelayTF": "piezoctl.system", "as_system": "piezoctl.system",
+    "Expression": "piezoctl.expr",
+    "Family": "piezoctl.family", "Box": "piezoctl.family",
+    "nugap": "piezoctl.nugap", "worst_case_nugap": "piezoctl.nugap", "chordal": "piezoctl.nugap",
+    "stability_margin": "piezoctl.margins", "loop_stability": "piezoctl.margins",
+    "weighted_sensitivity_norm": "piezoctl.margins",
+    "spectral_abscissa_pade": "piezoctl.margins",
+    "hka": "piezoctl.hka", "HKAResult": "piezoctl.hka",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name):  # lazy: keeps `piezoctl --help` free of numpy/scipy/control imports
+    if name in _EXPORTS:
+        import importlib
+
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'piezoctl' has no attribute {name!r}")
