@@ -295,7 +295,8 @@ def family_grid(systems: list[DelayTF], family: Family, box: Box, per_decade: in
     Seeded (methods notes section 3) at the poles and zeros of ``systems`` and of the box-centre
     member, plus, for every lightly damped root of the family, a band at spacing zeta_min/8 over
     the range of magnitudes that root takes on a ``n_grid``^n grid of the box (a resonance moves
-    with theta; the band follows it). Starts at w = 0.
+    with theta; the band follows it) and 200 points per decade within a factor 3 of the band.
+    Starts at w = 0.
     """
     r = family.batch(box.grid(n_grid))
     center = family.member(box.center)
@@ -314,7 +315,12 @@ def family_grid(systems: list[DelayTF], family: Family, box: Box, per_decade: in
         for j in range(mag.shape[1]):
             zj = float(np.min(zeta[:, j]))
             if 0 < zj < 0.3 and np.all(mag[:, j] > 0):
-                bands.append(band_grid(float(mag[:, j].min()), float(mag[:, j].max()), zj))
+                lo, hi = float(mag[:, j].min()), float(mag[:, j].max())
+                bands.append(band_grid(lo, hi, zj))
+                # the shoulders of a resonance (phase differences against the reference) peak
+                # within a factor ~3 of it: 200 points per decade there
+                bands.append(np.logspace(np.log10(lo / 3), np.log10(hi * 3),
+                                         int(200 * np.log10(9 * hi / lo)) + 1))
             elif zj == 0 or not np.all(mag[:, j] > 0):
                 parts_roots.append(srt[:, j])
     roots = np.concatenate(parts_roots)
