@@ -1,0 +1,312 @@
+"""The design spec: YAML validated by pydantic (unknown keys rejected, all errors at once).
+
+PyYAML follows YAML 1.1, where ``2.01e7`` and ``1e-3`` are *strings*; the loader used here adds
+a resolver so that every decimal number with an exponent is a float (methods notes section 7).
+Every problem in a spec is reported at once with its key path, e.g.
+``pid.bounds.kp: expected [low, high] with low <= high``.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Literal, Optional, Union
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, \
+    model_validator
+
+from piezoctl.errors import SpecError
+
+# --- YAML loading with YAML 1.2-style floats -------------------------------------------------
+_FLOAT_RE = re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?(?:[eE][-+]?[0-9]+)
+    |[-+]?\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+    |[-+]?(?:[0-9][0-9_]*)\.[0-9_]*
+    |[-+]?\.(?:inf|Inf|INF)
+    |\.(?:nan|NaN|NAN))$""", re.X)
+
+
+def _loader():
+    import yaml
+
+    class SpecLoader(yaml.SafeLoader):
+        pass
+
+    SpecLoader.yaml_implicit_resolvers = {k: list(v) for k, v in
+                                          yaml.SafeLoader.yaml_implicit_resolvers.items()}
+    SpecLoader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_RE,
+                                     list("-+0123456789."))
+    return SpecLoader
+
+
+def load_yaml(text: str, source: str = "<spec>"):
+    """Parse YAML text; syntax errors name the line and column."""
+    import yaml
+
+    try:
+        return yaml.load(text, Loader=_loader())  # noqa: S506 (SafeLoader subclass)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark
+        where = f"{source}:{mark.line + 1}:{mark.column + 1}" if mark else source
+        raise SpecError(f"{where}: invalid YAML: {exc.problem}") from None
+    except yaml.YAMLError as exc:
+        raise SpecError(f"{source}: invalid YAML: {exc}") from None
+
+
+# --- models ----------------------------------------------------------------------------------
+class _Model(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+Bounds = tuple[float, float]
+
+
+def _check_bounds(v: dict[str, Bounds]) -> dict[str, Bounds]:
+    for name, (lo, hi) in v.items():
+        if not lo <= hi:
+            raise ValueError(f"{name}: expected [low, high] with low <= high, got [{lo}, {hi}]")
+    return v
+
+
+class HKASettings(_Model):
+    """Heuristic Kalman Algorithm settings (paper: N = 50, N_xi = 3, alpha = 0.3)."""
+
+    n_samples: int = Field(50, ge=2, description="N: samples drawn per iteration")
+    n_best: int = Field(3, ge=1, description="N_xi: best samples kept as the measurement")
+    alpha: float = Field(0.3, gt=0, le=1, description="slowdown coefficient of the variance")
+    max_iter: int = Field(80, ge=1, description="iteration limit")
+    tol: float = Field(0.005, gt=0, description="stop when the N_xi best lie within tol "
+                                                "(scaled variables)")
+    seed: Optional[int] = Field(None, description="seed of this stage (default: the spec seed)")
+
+    @model_validator(mode="after")
+    def _nbest(self):
+        if self.n_best > self.n_samples:
+            raise ValueError("n_best must not exceed n_samples")
+        return self
+
+
+class PlantSpec(_Model):
+    """The uncertain plant family, eq. (10): expression with named parameters and their box."""
+
+    family: Optional[str] = Field(None, description="expression with named parameters")
+    parameters: Optional[dict[str, Bounds]] = Field(
+        None, description="[low, high] for each parameter (the parameter box)")
+    central: Optional[dict[str, float]] = Field(
+        None, description="central plant (default: the box centre); the H-inf design uses it")
+    identified: Optional[str] = Field(
+        None, description="path to an identify.json whose parameter box replaces `parameters`")
+
+    _b = field_validator("parameters")(lambda v: _check_bounds(v) if v else v)
+
+    @model_validator(mode="after")
+    def _either(self):
+        if self.family is None:
+            raise ValueError("family: an expression of the plant family is required")
+        if self.parameters is None and self.identified is None:
+            raise ValueError("give `parameters` (the box) or `identified` (an identify.json)")
+        return self
+
+
+class NominalSpec(_Model):
+    """The nominal model G used for the PID design: an expression or a member of the family."""
+
+    expression: Optional[str] = Field(None, description="nominal model, e.g. eq. (11)")
+    member: Optional[Union[Literal["central"], dict[str, float]]] = Field(
+        None, description="`central` or parameter values: the nominal is a family member")
+
+    @model_validator(mode="after")
+    def _one(self):
+        if (self.expression is None) == (self.member is None):
+            raise ValueError("give exactly one of `expression` or `member`")
+        return self
+
+
+class ShapingSpec(_Model):
+    """Shaping filter family F (eq. 12), optimized by problem (13)."""
+
+    family: str = Field(..., description="filter expression with named parameters")
+    parameters: dict[str, Bounds] = Field(..., description="[low, high] per filter parameter")
+    compare: Optional[dict[str, float]] = Field(
+        None, description="a given filter to evaluate too (e.g. the paper's printed one)")
+    hka: HKASettings = HKASettings(max_iter=60)
+    inner_grid: int = Field(3, ge=2, le=6, description="plants per axis used inside the "
+                                                       "min-max (vertices included)")
+    rounds: int = Field(3, ge=1, le=10, description="max rounds adding the worst plant found "
+                                                    "by the full search to the inner set")
+
+    _b = field_validator("parameters")(_check_bounds)
+
+
+class WorstCaseSpec(_Model):
+    hka: HKASettings = HKASettings(max_iter=40)
+
+
+class PIDSpec(_Model):
+    """Problem (9): PID (eq. 2) minimizing the spectral abscissa s.t. b >= nu and ||W1 S|| <= 1."""
+
+    bounds: dict[Literal["kp", "ki", "kd", "tau"], Bounds] = Field(
+        {"kp": (0.0, 10.0), "ki": (0.0, 1e4), "kd": (0.0, 10.0), "tau": (1e-6, 1.0)},
+        description="search domain D (eq. 3)")
+    margin_bound: Union[float, Literal["auto"]] = Field(
+        "auto", description="lower bound on b(G,K): a number, or `auto` = the worst-case nu-gap "
+                            "of the previous stage")
+    pade_order: int = Field(2, ge=1, le=10, description="Pade order of the delay in the model "
+                                                        "whose spectral abscissa is minimized")
+    stability_pade_order: int = Field(10, ge=1, le=10, description="Pade order used to screen "
+                                      "candidates for stability (the final design is certified "
+                                      "with the exact delay)")
+    log_scale: dict[str, bool] = Field({"tau": True}, description="search these in log scale")
+    hka: HKASettings = HKASettings(max_iter=100)
+    compare: Optional[dict[Literal["kp", "ki", "kd", "tau"], float]] = Field(
+        None, description="a given PID to evaluate too (e.g. the paper's gains, eq. 14)")
+
+    _b = field_validator("bounds")(_check_bounds)
+
+    @field_validator("bounds")
+    @classmethod
+    def _all4(cls, v):
+        missing = {"kp", "ki", "kd", "tau"} - set(v)
+        if missing:
+            raise ValueError(f"missing bounds for {', '.join(sorted(missing))}")
+        if v["tau"][0] <= 0:
+            raise ValueError("tau: the lower bound must be > 0 (tau is a time constant)")
+        return v
+
+
+class HinfSpec(_Model):
+    """Full-order H-infinity comparison: augw(G_central with Pade, W1, W2) + hinfsyn."""
+
+    enabled: bool = True
+    pade_order: int = Field(2, ge=1, le=10)
+    control_weight: float = Field(1e-3, gt=0, description="W2: small constant weight on the "
+                                  "control signal, needed for a full-rank D12")
+    compare: Optional[str] = Field(None, description="a given controller expression to "
+                                                     "evaluate too (e.g. eq. 15)")
+
+
+class PerformanceSpec(_Model):
+    """Step-response requirements (Section 3.2)."""
+
+    settling_time: float = Field(5e-3, gt=0, description="seconds")
+    settling_band: float = Field(0.02, gt=0, lt=1, description="relative band around the "
+                                                               "setpoint (0.02 = 2 %)")
+    max_overshoot: float = Field(0.0, ge=0, description="percent")
+    overshoot_tolerance: float = Field(0.01, ge=0, description="percent counted as none")
+    steady_state_error: float = Field(1e-3, gt=0, description="relative (0.001 = 0.1 %)")
+
+
+class VerifySpec(_Model):
+    n_random: int = Field(20, ge=0, description="random plants of the box besides the vertices")
+    t_final: float = Field(0.02, gt=0, description="simulated time, seconds")
+    dt: float = Field(1e-5, gt=0, description="time step, seconds (delays in whole or "
+                                              "fractional steps, both exact in the scheme)")
+
+
+class OutputSpec(_Model):
+    dir: Optional[str] = Field(None, description="default results/<spec name>/")
+    plots: bool = True
+
+
+class Spec(_Model):
+    """A piezoctl design spec. See README 'Spec reference'."""
+
+    name: Optional[str] = Field(None, description="name of the design (default: file stem)")
+    seed: int = Field(0, description="seed of every random choice (HKA, random plants)")
+    plant: PlantSpec
+    nominal: NominalSpec
+    shaping: Optional[ShapingSpec] = None
+    worst_case: WorstCaseSpec = WorstCaseSpec()
+    weight: dict[Literal["W1"], str] = Field(..., description="W1: sensitivity weight")
+    pid: PIDSpec = PIDSpec()
+    hinf: HinfSpec = HinfSpec()
+    performance: PerformanceSpec = PerformanceSpec()
+    verify: VerifySpec = VerifySpec()
+    output: OutputSpec = OutputSpec()
+
+
+def _fmt_loc(loc) -> str:
+    out = ""
+    for part in loc:
+        if isinstance(part, int):
+            out += f"[{part}]"
+        else:
+            out += ("." if out else "") + str(part)
+    return out or "(top level)"
+
+
+def format_validation_error(exc: ValidationError, source: str) -> str:
+    lines = []
+    for e in exc.errors():
+        loc = [p for p in e["loc"] if not (isinstance(p, str) and p.startswith("function-"))]
+        msg = e["msg"].removeprefix("Value error, ")
+        if e["type"] == "extra_forbidden":
+            msg = "unknown key"
+        lines.append(f"  {_fmt_loc(loc)}: {msg}")
+    n = len(lines)
+    return f"{source}: {n} problem{'s' if n > 1 else ''} in the spec\n" + "\n".join(lines)
+
+
+def parse_spec(text: str, source: str = "<spec>") -> Spec:
+    data = load_yaml(text, source)
+    if not isinstance(data, dict):
+        raise SpecError(f"{source}: expected a mapping at the top level")
+    try:
+        spec = Spec.model_validate(data)
+    except ValidationError as exc:
+        raise SpecError(format_validation_error(exc, source)) from None
+    _check_expressions(spec, source)
+    return spec
+
+
+def _check_expressions(spec: Spec, source: str):
+    """Parse every expression now, so a bad one is reported with its key before any work."""
+    from piezoctl.errors import ExpressionError
+    from piezoctl.expr import Expression
+
+    problems = []
+
+    def check(key, text, params=None):
+        if text is None:
+            return
+        try:
+            e = Expression(text)
+        except ExpressionError as exc:
+            problems.append(f"  {key}: {exc}")
+            return
+        if params is not None:
+            extra = [p for p in e.params if p not in params]
+            missing = [p for p in params if p not in e.params]
+            if extra:
+                problems.append(f"  {key}: parameter(s) {', '.join(extra)} have no bounds")
+            if missing:
+                problems.append(f"  {key}: bounds given for {', '.join(missing)}, which the "
+                                f"expression does not use")
+        elif e.params:
+            problems.append(f"  {key}: unexpected parameter(s) {', '.join(e.params)}")
+
+    check("plant.family", spec.plant.family, spec.plant.parameters)
+    check("nominal.expression", spec.nominal.expression)
+    if spec.shaping:
+        check("shaping.family", spec.shaping.family, spec.shaping.parameters)
+    check("weight.W1", spec.weight.get("W1"))
+    if spec.hinf.compare:
+        check("hinf.compare", spec.hinf.compare)
+    if problems:
+        raise SpecError(f"{source}: {len(problems)} problem(s) in the spec\n" + "\n".join(
+            problems))
+
+
+def load_spec(path: str | Path) -> tuple[Spec, str]:
+    """Read and validate a spec file; returns (spec, text). Errors name the file and key."""
+    p = Path(path)
+    if not p.is_file():
+        raise SpecError(f"spec file not found: {path}")
+    try:
+        text = p.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SpecError(f"{path}: cannot read: {exc}") from None
+    return parse_spec(text, str(path)), text
+
+
+def json_schema() -> dict:
+    return Spec.model_json_schema()
