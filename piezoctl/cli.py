@@ -166,6 +166,111 @@ def margin(G: str = typer.Argument(..., help="Plant expression."),
         _table("stability margin", rows)
 
 
+OUT_OPT = typer.Option(None, "--out", help="Artifact folder (default results/<spec name>/).")
+SEED_OPT = typer.Option(None, "--seed", help="Override the spec's seed.")
+
+
+def _stage(name: str, spec: Path, out, seed, json_out: bool):
+    from piezoctl import pipeline
+
+    doc = pipeline.run_stage(name, spec, out=out, seed=seed, quiet=json_out)
+    if json_out:
+        _emit_json(doc)
+    return doc
+
+
+@app.command()
+@guarded
+def shape(spec: Path = typer.Argument(..., help="Design spec (YAML)."),
+          out: Optional[Path] = OUT_OPT, seed: Optional[int] = SEED_OPT,
+          json_out: bool = JSON_OPT):
+    """Shaping filter of problem (13): minimize the worst-case nu-gap d(G F, G_nominal)."""
+    _stage("shape", spec, out, seed, json_out)
+
+
+@app.command()
+@guarded
+def pid(spec: Path = typer.Argument(..., help="Design spec (YAML)."),
+        out: Optional[Path] = OUT_OPT, seed: Optional[int] = SEED_OPT,
+        json_out: bool = JSON_OPT):
+    """Structured PID of problem (9), solved with HKA (reads shaping.json for `auto` bound)."""
+    _stage("pid", spec, out, seed, json_out)
+
+
+@app.command()
+@guarded
+def hinf(spec: Path = typer.Argument(..., help="Design spec (YAML)."),
+         out: Optional[Path] = OUT_OPT, seed: Optional[int] = SEED_OPT,
+         json_out: bool = JSON_OPT):
+    """Full-order H-infinity comparison: augw(central plant with Pade, W1) + hinfsyn."""
+    _stage("hinf", spec, out, seed, json_out)
+
+
+@app.command()
+@guarded
+def verify(spec: Path = typer.Argument(..., help="Design spec (YAML)."),
+           out: Optional[Path] = OUT_OPT, seed: Optional[int] = SEED_OPT,
+           json_out: bool = JSON_OPT):
+    """Closed-loop step responses over the family (delay exact) and b per plant."""
+    _stage("verify", spec, out, seed, json_out)
+
+
+@app.command()
+@guarded
+def design(spec: Path = typer.Argument(..., help="Design spec (YAML)."),
+           out: Optional[Path] = OUT_OPT, seed: Optional[int] = SEED_OPT,
+           json_out: bool = JSON_OPT,
+           no_plots: bool = typer.Option(False, "--no-plots", help="Skip the figures.")):
+    """Run every stage (nugap, shape, pid, hinf, verify); exit 1 if the spec is not met."""
+    from piezoctl import pipeline
+
+    res, code = pipeline.run_design(spec, out=out, seed=seed, quiet=json_out,
+                                    plots=False if no_plots else None)
+    if json_out:
+        _emit_json(res)
+    else:
+        _summary(res)
+    raise typer.Exit(code)
+
+
+def _summary(res: dict):
+    rows = [("worst nu-gap in G (central)", _fmt(res["nugap"]["worst_nugap"]))]
+    if res.get("shaping"):
+        sh = res["shaping"]
+        rows.append(("shaping filter", ", ".join(f"{k}={v:.6g}" for k, v in
+                                                 sh["params"].items())))
+        rows.append(("worst nu-gap of G F", _fmt(sh["worst_nugap"])))
+        if sh.get("compare"):
+            rows.append(("  given filter's", _fmt(sh["compare"]["worst_nugap"])))
+    p = res["pid"]
+    rows += [("PID", ", ".join(f"{k}={v:.6g}" for k, v in p["params"].items())),
+             ("b(G,K) / bound", f"{p['b']:.6g} / {p['margin_bound']:.6g}"),
+             ("||W1 S||_inf", _fmt(p["ws_norm"])),
+             ("problem (9) feasible", _fmt(p["feasible"]))]
+    if res.get("hinf"):
+        rows.append(("H-inf gamma / order", f"{res['hinf']['gamma']:.6g} / "
+                                            f"{res['hinf']['order']}"))
+    for k, v in res["verify"].items():
+        if isinstance(v, dict):
+            rows.append((f"verify {k}", f"settling {v['worst_settling_time'] * 1e3:.3f} ms, "
+                                        f"overshoot {v['worst_overshoot']:.3f} %, "
+                                        f"min b {v['min_b']:.4f}, "
+                                        f"{'meets' if v['meets_spec'] else 'fails'} spec"))
+    rows.append(("meets spec", _fmt(res["meets_spec"]) + ("" if res["meets_spec"] else
+                                                          f" ({res['meets_spec_reason']})")))
+    _table(f"design {res['name']}", rows)
+
+
+@app.command()
+def schema():
+    """Print the JSON Schema of the design spec (for editor validation)."""
+    import json
+
+    from piezoctl.spec import json_schema
+
+    sys.stdout.write(json.dumps(json_schema(), indent=2) + "\n")
+
+
 def main():  # console-script entry point
     app()
 

@@ -1,0 +1,394 @@
+"""The design pipeline: stages as pure functions of (spec, upstream artifacts), run one by one or all.
+
+Each stage writes ``<stage>.json`` in the output folder (atomically, with the seed, package
+versions and the spec hash); a stage that needs an upstream result reads it from there and
+refuses an artifact made from another spec or seed. ``run_design`` runs every stage, writes CSVs
+and plots, and writes ``results.json`` last: an interrupted run leaves no ``results.json``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from piezoctl.errors import InputError
+from piezoctl.output import (EXIT_OK, EXIT_SPEC_NOT_MET, atomic_write_csv, atomic_write_json,
+                             jsonable, package_versions, text_hash)
+from piezoctl.problem import Problem, build_problem
+from piezoctl.spec import Spec, load_spec
+
+STAGES = ("nugap", "shape", "pid", "hinf", "verify")
+ARTIFACT = {"nugap": "nugap.json", "shape": "shaping.json", "pid": "pid.json",
+            "hinf": "hinf.json", "verify": "verify.json"}
+
+
+@dataclass
+class Context:
+    spec: Spec
+    text: str
+    path: Path
+    problem: Problem
+    out: Path
+    seed: int
+    quiet: bool
+    console: object
+    progress: object = None
+    verify_objects: dict | None = None
+
+    @property
+    def provenance(self) -> dict:
+        return {"spec": str(self.path), "spec_hash": text_hash(self.text), "seed": self.seed,
+                "versions": package_versions()}
+
+    def log(self, msg: str):
+        self.console.print(msg)
+
+    def stage_seed(self, hka) -> int:
+        return int(hka.seed) if hka is not None and hka.seed is not None else self.seed
+
+
+def open_context(spec_path, out=None, seed=None, quiet=False) -> Context:
+    from rich.console import Console
+
+    spec, text = load_spec(spec_path)
+    path = Path(spec_path)
+    if seed is not None:
+        spec = spec.model_copy(update={"seed": int(seed)})
+    name = spec.name or path.stem
+    out_dir = Path(out) if out is not None else Path(spec.output.dir or Path("results") / name)
+    problem = build_problem(spec, base_dir=path.parent)
+    console = Console(stderr=True, highlight=False, quiet=False)
+    return Context(spec, text, path, problem, out_dir, spec.seed, quiet, console)
+
+
+def write_artifact(ctx: Context, stage: str, doc: dict) -> Path:
+    full = {"stage": stage, "provenance": ctx.provenance, **doc}
+    return atomic_write_json(ctx.out / ARTIFACT[stage], full)
+
+
+def read_artifact(ctx: Context, stage: str) -> dict:
+    p = ctx.out / ARTIFACT[stage]
+    if not p.is_file():
+        raise InputError(f"{p} not found: run `piezoctl {stage} {ctx.path} --out {ctx.out}` "
+                         f"first (or `piezoctl design`)")
+    try:
+        doc = json.loads(p.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{p}: not valid JSON ({exc})") from None
+    prov = doc.get("provenance", {})
+    if prov.get("spec_hash") != text_hash(ctx.text) or prov.get("seed") != ctx.seed:
+        raise InputError(f"{p} was made from another spec or seed: rerun `piezoctl {stage}` "
+                         f"(or `piezoctl design`)")
+    return doc
+
+
+def _progress_cb(ctx: Context, label: str):
+    if ctx.progress is None:
+        return None
+    task = ctx.progress.add_task(label, total=1.0)
+
+    def cb(k, total):
+        ctx.progress.update(task, completed=min(1.0, k / max(total, 1)))
+
+    cb.task = task
+    return cb
+
+
+def _done(ctx: Context, cb):
+    if cb is not None:
+        ctx.progress.update(cb.task, completed=1.0)
+
+
+# --- stages ------------------------------------------------------------------------------------
+def stage_nugap(ctx: Context) -> dict:
+    """Worst-case nu-gap of the family around its central plant (problem 7), and around the
+    nominal when the nominal is a family member."""
+    from piezoctl.nugap import worst_case_nugap
+
+    p, s = ctx.problem, ctx.spec
+    h = s.worst_case.hka
+    kw = dict(n_samples=h.n_samples, n_best=h.n_best, alpha=h.alpha, max_iter=h.max_iter)
+    seed = ctx.stage_seed(h)
+    central = worst_case_nugap(p.central_plant(), p.family, p.box, seed=seed, **kw)
+    doc = {"reference": "central plant", "central": p.box.as_dict(p.central),
+           **central.to_dict(), "history": central.history}
+    if p.nominal_is_member:
+        nom = worst_case_nugap(p.nominal, p.family, p.box, seed=seed, **kw)
+        doc["nominal"] = {"reference": "nominal (a family member)", **nom.to_dict()}
+    ctx.log(f"[bold]nugap[/]: worst-case nu-gap around the central plant "
+            f"{central.value:.6f} at {central.theta} (search, not a certificate)")
+    write_artifact(ctx, "nugap", doc)
+    return doc
+
+
+def stage_shape(ctx: Context) -> dict:
+    from piezoctl.shaping import design_shaping_filter
+
+    p, s = ctx.problem, ctx.spec
+    if s.shaping is None:
+        raise InputError(f"{ctx.path}: the spec has no `shaping` section (the nominal is used "
+                         f"without a filter)")
+    h = s.shaping.hka
+    cb = _progress_cb(ctx, "shape: min-max nu-gap")
+    r = design_shaping_filter(p.nominal, p.family, p.box, p.shaping_family, p.shaping_box,
+                              n_samples=h.n_samples, n_best=h.n_best, alpha=h.alpha,
+                              max_iter=h.max_iter, tol=h.tol, seed=ctx.stage_seed(h),
+                              inner_grid=s.shaping.inner_grid, rounds=s.shaping.rounds,
+                              worst_case={"max_iter": s.worst_case.hka.max_iter},
+                              compare=s.shaping.compare, progress=cb)
+    _done(ctx, cb)
+    doc = r.to_dict()
+    ctx.log(f"[bold]shape[/]: filter {r.params} -> worst-case nu-gap {r.worst_nugap:.6f}"
+            + (f"; given filter {r.compare.params}: {r.compare.worst_nugap:.6f}"
+               if r.compare else ""))
+    write_artifact(ctx, "shape", doc)
+    return doc
+
+
+def margin_bound(ctx: Context) -> tuple[float, str]:
+    s = ctx.spec
+    if s.pid.margin_bound != "auto":
+        return float(s.pid.margin_bound), "spec (pid.margin_bound)"
+    if s.shaping is not None:
+        return float(read_artifact(ctx, "shape")["worst_nugap"]), "shaping stage (worst nu-gap)"
+    doc = read_artifact(ctx, "nugap")
+    if "nominal" in doc:
+        return float(doc["nominal"]["worst_nugap"]), "nugap stage (around the nominal)"
+    raise InputError("pid.margin_bound is `auto`, but the nominal is neither a family member "
+                     "nor reached through a shaping filter: give a number")
+
+
+def stage_pid(ctx: Context) -> dict:
+    from piezoctl.pid import design_pid
+
+    p, s = ctx.problem, ctx.spec
+    bound, source = margin_bound(ctx)
+    h = s.pid.hka
+    cb = _progress_cb(ctx, "pid: problem (9)")
+    r = design_pid(p.nominal, p.W1, dict(s.pid.bounds), bound, pade_order=s.pid.pade_order,
+                   stability_pade_order=s.pid.stability_pade_order, log_scale=s.pid.log_scale,
+                   n_samples=h.n_samples, n_best=h.n_best, alpha=h.alpha, max_iter=h.max_iter,
+                   tol=h.tol, seed=ctx.stage_seed(h),
+                   compare=dict(s.pid.compare) if s.pid.compare else None, progress=cb)
+    _done(ctx, cb)
+    doc = r.to_dict()
+    doc["margin_bound_source"] = source
+    ctx.log(f"[bold]pid[/]: K = {r.design.controller}: b = {r.design.b:.4f} (>= {bound:.4f}: "
+            f"{'yes' if r.design.margin_holds else 'NO'}), ||W1 S|| = {r.design.ws_norm:.4f} "
+            f"(<= 1: {'yes' if r.design.ws_holds else 'NO'})")
+    if not r.feasible:
+        ctx.log(f"[yellow]pid[/]: {r.explanation}")
+    write_artifact(ctx, "pid", doc)
+    return doc
+
+
+def stage_hinf(ctx: Context) -> dict:
+    from piezoctl.hinf import design_hinf
+
+    p, s = ctx.problem, ctx.spec
+    r, K = design_hinf(p.central_plant(), p.W1, pade_order=s.hinf.pade_order,
+                       control_weight=s.hinf.control_weight)
+    doc = r.to_dict()
+    doc["state_space"] = {"A": np.asarray(K.A).tolist(), "B": np.asarray(K.B).tolist(),
+                          "C": np.asarray(K.C).tolist(), "D": np.asarray(K.D).tolist()}
+    if s.hinf.compare:
+        doc["compare"] = {"controller": s.hinf.compare}
+    ctx.log(f"[bold]hinf[/]: gamma = {r.gamma:.6f} (gamma_opt {r.gamma_opt:.6f}), order "
+            f"{r.order}; {r.note}")
+    write_artifact(ctx, "hinf", doc)
+    return doc
+
+
+def stage_verify(ctx: Context) -> dict:
+    import control
+
+    from piezoctl.pid import pid_tf
+    from piezoctl.system import DelayTF
+    from piezoctl.verify import verification_plants, verify_design
+
+    p, s = ctx.problem, ctx.spec
+    thetas, labels = verification_plants(p, s.verify.n_random, ctx.seed)
+    common = dict(thetas=thetas, labels=labels, perf=s.performance,
+                  t_final=s.verify.t_final, dt=s.verify.dt)
+    pid_doc = read_artifact(ctx, "pid")
+    F = None
+    F_cmp = None
+    if s.shaping is not None:
+        sh = read_artifact(ctx, "shape")
+        F = p.filter(sh["params"])
+        if s.shaping.compare:
+            F_cmp = p.filter(dict(s.shaping.compare))
+    results = {}
+    kp = pid_doc["params"]
+    results["pid"] = verify_design("pid", p, pid_tf(kp["kp"], kp["ki"], kp["kd"], kp["tau"]),
+                                   F=F, nominal=p.nominal, **common)
+    if s.pid.compare:
+        c = s.pid.compare
+        results["pid_compare"] = verify_design("pid_compare", p,
+                                               pid_tf(c["kp"], c["ki"], c["kd"], c["tau"]),
+                                               F=F_cmp if F_cmp is not None else F,
+                                               nominal=p.nominal, **common)
+    if s.hinf.enabled:
+        hd = read_artifact(ctx, "hinf")
+        ss = hd["state_space"]
+        K = control.ss(np.array(ss["A"]), np.array(ss["B"]), np.array(ss["C"]),
+                       np.array(ss["D"]))
+        results["hinf"] = verify_design("hinf", p, K, F=None, nominal=p.central_plant(),
+                                        **common)
+        if s.hinf.compare:
+            results["hinf_compare"] = verify_design("hinf_compare", p,
+                                                    DelayTF.parse(s.hinf.compare), F=None,
+                                                    nominal=p.central_plant(), **common)
+    doc = {k: v.to_dict() for k, v in results.items()}
+    doc["settling_band"] = s.performance.settling_band
+    for k, v in results.items():
+        ctx.log(f"[bold]verify[/] {k}: worst settling {v.worst_settling_time * 1e3:.3f} ms, "
+                f"overshoot {v.worst_overshoot:.3f} %, steady-state error "
+                f"{v.worst_steady_state_error:.2e}, min b {v.min_b:.4f}, "
+                f"{'meets' if v.meets_spec else 'does NOT meet'} the spec")
+    write_artifact(ctx, "verify", doc)
+    ctx.verify_objects = results  # for CSV and plots in the same run
+    return doc
+
+
+STAGE_FUNCS = {"nugap": stage_nugap, "shape": stage_shape, "pid": stage_pid,
+               "hinf": stage_hinf, "verify": stage_verify}
+
+
+def run_stage(name: str, spec_path, out=None, seed=None, quiet=False) -> dict:
+    ctx = open_context(spec_path, out, seed, quiet)
+    return _with_progress(ctx, lambda: STAGE_FUNCS[name](ctx))
+
+
+def _with_progress(ctx: Context, fn):
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
+                  console=ctx.console, transient=True) as prog:
+        ctx.progress = prog
+        try:
+            return fn()
+        finally:
+            ctx.progress = None
+
+
+# --- the whole design --------------------------------------------------------------------------
+def run_design(spec_path, out=None, seed=None, quiet=False, plots=None) -> tuple[dict, int]:
+    """Run every stage in order; returns (results document, exit code)."""
+    ctx = open_context(spec_path, out, seed, quiet)
+    ctx.out.mkdir(parents=True, exist_ok=True)
+    final = ctx.out / "results.json"
+    if final.exists():
+        final.unlink()  # an interrupted run must not leave an old, complete-looking result
+    s = ctx.spec
+    docs = {}
+
+    def all_stages():
+        docs["nugap"] = stage_nugap(ctx)
+        if s.shaping is not None:
+            docs["shape"] = stage_shape(ctx)
+        docs["pid"] = stage_pid(ctx)
+        if s.hinf.enabled:
+            docs["hinf"] = stage_hinf(ctx)
+        docs["verify"] = stage_verify(ctx)
+
+    _with_progress(ctx, all_stages)
+    files = write_tables(ctx, docs)
+    do_plots = s.output.plots if plots is None else plots
+    if do_plots:
+        from piezoctl.plots import write_plots
+
+        files += write_plots(ctx, docs)
+    res = combine(ctx, docs)
+    res["files"] = sorted(str(f.relative_to(ctx.out)) for f in files) + ["results.json"]
+    atomic_write_json(final, res)
+    ctx.log(f"results written to {ctx.out}/ (results.json, {len(files)} other files); "
+            f"meets_spec = {res['meets_spec']}")
+    return res, (EXIT_OK if res["meets_spec"] else EXIT_SPEC_NOT_MET)
+
+
+def combine(ctx: Context, docs: dict) -> dict:
+    s = ctx.spec
+    pid = docs["pid"]
+    ver = docs["verify"]
+    res = {"name": s.name or ctx.path.stem, **ctx.provenance,
+           "nugap": {"worst_nugap": docs["nugap"]["worst_nugap"],
+                     "theta": docs["nugap"]["theta"], "reference": "central plant",
+                     "certified": False}}
+    if "shape" in docs:
+        sh = docs["shape"]
+        res["shaping"] = {"worst_nugap": sh["worst_nugap"], "params": sh["params"],
+                          "filter": sh["filter"], "worst_theta": sh["worst_theta"],
+                          "certified": False,
+                          "compare": sh["compare"]}
+    else:
+        res["shaping"] = None
+    res["pid"] = {"params": pid["params"], "b": pid["b"], "ws_norm": pid["ws_norm"],
+                  "feasible": pid["feasible"], "spectral_abscissa": pid["spectral_abscissa"],
+                  "margin_bound": pid["margin_bound"], "explanation": pid["explanation"],
+                  "structural_reason": pid["structural_reason"],
+                  "smallest_ws_norm": pid["smallest_ws_norm"], "compare": pid["compare"]}
+    if "hinf" in docs:
+        h = docs["hinf"]
+        res["hinf"] = {"gamma": h["gamma"], "gamma_opt": h["gamma_opt"], "order": h["order"],
+                       "controller": h["controller"], "control_weight": h["control_weight"]}
+    else:
+        res["hinf"] = None
+    keys = ("worst_settling_time", "worst_overshoot", "worst_steady_state_error",
+            "worst_peak_control", "min_b", "all_stable", "meets_spec", "passes", "nominal")
+    res["verify"] = {k: {kk: v[kk] for kk in keys} for k, v in ver.items() if isinstance(v, dict)}
+    res["verify"]["settling_band"] = ver["settling_band"]
+    res["meets_spec"] = bool(pid["feasible"] and ver["pid"]["meets_spec"])
+    res["meets_spec_reason"] = (
+        "the PID satisfies problem (9) and the verified family meets the performance spec"
+        if res["meets_spec"] else
+        "; ".join(([] if pid["feasible"] else ["problem (9) is infeasible for the PID"])
+                  + ([] if ver["pid"]["meets_spec"] else
+                     ["verification: " + ", ".join(k for k, ok in ver["pid"]["passes"].items()
+                                                   if not ok) + " not met"])))
+    return res
+
+
+def write_tables(ctx: Context, docs: dict) -> list[Path]:
+    """CSV outputs: step responses, chordal distance of the worst plant, HKA convergence."""
+    from piezoctl.nugap import chordal_pairs
+
+    out = ctx.out
+    files = []
+    for name, v in (ctx.verify_objects or {}).items():
+        hdr = ["time_s", "nominal"] + v.labels
+        files.append(atomic_write_csv(out / f"step_{name}.csv", hdr,
+                                      [v.t, v.y_nominal] + list(v.y)))
+        files.append(atomic_write_csv(out / f"control_{name}.csv", ["time_s"] + v.labels,
+                                      [v.t] + list(v.u)))
+    p = ctx.problem
+    if "shape" in docs:
+        F = p.filter(docs["shape"]["params"])
+        th = [docs["shape"]["worst_theta"][n] for n in p.box.names]
+        Gw = p.family.member(th) * F
+        ref = p.nominal
+    else:
+        th = [docs["nugap"]["theta"][n] for n in p.box.names]
+        Gw = p.family.member(th)
+        ref = p.central_plant()
+    w = np.logspace(0, 6, 2000)
+    k = chordal_pairs(*Gw.pair(w), *ref.pair(w))
+    files.append(atomic_write_csv(out / "chordal_worst.csv", ["omega_rad_s", "chordal"],
+                                  [w, k]))
+    for stage, key in (("nugap", "history"), ("shape", "history"), ("pid", "history")):
+        if stage in docs and docs[stage].get(key):
+            h = docs[stage][key]
+            cols = [np.arange(1, len(h) + 1), h]
+            hdr = ["iteration", "best_cost"]
+            if stage == "pid":
+                cols.append(docs["pid"]["history_violation"])
+                hdr.append("best_violation")
+            files.append(atomic_write_csv(out / f"hka_{stage}.csv", hdr, cols))
+    return files
+
+
+def stage_output(doc: dict) -> dict:
+    return jsonable(doc)

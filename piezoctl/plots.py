@@ -1,0 +1,95 @@
+"""Figures of a design run (matplotlib, headless, PNG and SVG).
+
+Step responses of the nominal and the family for the PID and H-infinity designs (the paper's
+figures 4 and 5), Bode magnitude of the shaped family against the nominal, the chordal distance
+of the worst plant against frequency, and HKA convergence per stage.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+
+def _plt():
+    os.environ.setdefault("MPLBACKEND", "Agg")
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, out: Path, stem: str) -> list[Path]:
+    files = []
+    for ext in ("png", "svg"):
+        path = out / f"{stem}.{ext}"
+        tmp = out / f".{stem}.tmp.{ext}"
+        fig.savefig(tmp, dpi=130, bbox_inches="tight")
+        os.replace(tmp, path)
+        files.append(path)
+    return files
+
+
+def write_plots(ctx, docs: dict) -> list[Path]:
+    plt = _plt()
+    out = ctx.out
+    files: list[Path] = []
+    perf = ctx.spec.performance
+    for name, v in (ctx.verify_objects or {}).items():
+        fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+        t_ms = v.t * 1e3
+        axes[0].plot(t_ms, v.y_nominal, color="k")
+        axes[0].set_title(f"{name}: nominal")
+        for yi in v.y:
+            axes[1].plot(t_ms, yi, lw=0.8, alpha=0.7)
+        axes[1].set_title(f"{name}: family ({len(v.y)} plants), worst settling "
+                          f"{v.worst_settling_time * 1e3:.2f} ms")
+        for ax in axes:
+            ax.axhspan(1 - perf.settling_band, 1 + perf.settling_band, color="0.9")
+            ax.axvline(perf.settling_time * 1e3, color="r", ls="--", lw=0.8)
+            ax.set_xlabel("time [ms]")
+            ax.grid(alpha=0.3)
+        axes[0].set_ylabel("output (unit step)")
+        files += _save(fig, out, f"step_{name}")
+        plt.close(fig)
+    p = ctx.problem
+    w = np.logspace(1, 6, 3000)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    F = p.filter(docs["shape"]["params"]) if "shape" in docs else None
+    for th in p.box.vertices():
+        G = p.family.member(th)
+        ax.loglog(w, np.abs((G * F if F is not None else G).freqresp(w)), lw=0.7, alpha=0.7)
+    ax.loglog(w, np.abs(p.nominal.freqresp(w)), "k", lw=2, label="nominal")
+    ax.set_title("shaped family (vertices) vs nominal" if F is not None else
+                 "family (vertices) vs nominal")
+    ax.set_xlabel("frequency [rad/s]")
+    ax.set_ylabel("|G(jw)|")
+    ax.legend()
+    ax.grid(alpha=0.3, which="both")
+    files += _save(fig, out, "bode_shaped")
+    plt.close(fig)
+    data = np.loadtxt(out / "chordal_worst.csv", delimiter=",", skiprows=1)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.semilogx(data[:, 0], data[:, 1])
+    ax.set_xlabel("frequency [rad/s]")
+    ax.set_ylabel("chordal distance")
+    ax.set_title("chordal distance, worst plant vs nominal")
+    ax.grid(alpha=0.3, which="both")
+    files += _save(fig, out, "chordal_worst")
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for stage in ("nugap", "shape", "pid"):
+        h = docs.get(stage, {}).get("history")
+        if h:
+            ax.plot(np.arange(1, len(h) + 1), h, label=stage)
+    ax.set_xlabel("HKA iteration")
+    ax.set_ylabel("best cost")
+    ax.legend()
+    ax.grid(alpha=0.3)
+    files += _save(fig, out, "hka_convergence")
+    plt.close(fig)
+    return files
