@@ -118,7 +118,8 @@ class _Batch:
         self.G, self.W1, self.bound = G, W1, margin_bound
         roots = np.concatenate([G.poles(), G.zeros(), W1.poles(), W1.zeros()])
         w = seeded_grid(roots, delay=G.delay, per_decade=100, span=3)
-        self.w = np.concatenate([[0.0], w])
+        # w -> 0 as a tiny positive frequency: with Ki = 0 the pair (num, den) of K is 0/0 at 0
+        self.w = np.concatenate([[w[0] * 1e-6], w])
         s = 1j * self.w
         self.nG = np.polyval(G.num, s) * np.exp(-G.delay * s)
         self.dG = np.polyval(G.den, s)

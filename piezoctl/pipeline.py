@@ -296,7 +296,7 @@ def run_design(spec_path, out=None, seed=None, quiet=False, plots=None) -> tuple
         docs["verify"] = stage_verify(ctx)
 
     _with_progress(ctx, all_stages)
-    files = write_tables(ctx, docs)
+    files = [ctx.out / ARTIFACT[k] for k in docs] + write_tables(ctx, docs)
     do_plots = s.output.plots if plots is None else plots
     if do_plots:
         from piezoctl.plots import write_plots
@@ -305,7 +305,7 @@ def run_design(spec_path, out=None, seed=None, quiet=False, plots=None) -> tuple
     res = combine(ctx, docs)
     res["files"] = sorted(str(f.relative_to(ctx.out)) for f in files) + ["results.json"]
     atomic_write_json(final, res)
-    ctx.log(f"results written to {ctx.out}/ (results.json, {len(files)} other files); "
+    ctx.log(f"results written to {ctx.out}/ (results.json and {len(files)} other files); "
             f"meets_spec = {res['meets_spec']}")
     return res, (EXIT_OK if res["meets_spec"] else EXIT_SPEC_NOT_MET)
 

@@ -263,6 +263,9 @@ def simulate_step_converged(plant_nums, plant_dens, delays, controller, t_final:
     the error of the h/2 solution with a wide margin for these high-order schemes. Returns the
     finest response and {"dt", "difference", "converged", "halvings"}.
     """
+    d = np.asarray(delays, float)
+    if d.size and np.all(d == d[0]) and d[0] > 0:
+        dt = d[0] / np.ceil(d[0] / dt - 1e-9)  # a whole number of steps per delay: 4th order
     prev = simulate_step(plant_nums, plant_dens, delays, controller, t_final, dt, r)
     h, diff, cur = dt, np.inf, prev
     for k in range(1, max_halvings + 1):

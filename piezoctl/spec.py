@@ -160,16 +160,21 @@ class PIDSpec(_Model):
     compare: Optional[dict[Literal["kp", "ki", "kd", "tau"], float]] = Field(
         None, description="a given PID to evaluate too (e.g. the paper's gains, eq. 14)")
 
-    _b = field_validator("bounds")(_check_bounds)
-
     @field_validator("bounds")
     @classmethod
-    def _all4(cls, v):
+    def _bounds(cls, v):
+        problems = []
         missing = {"kp", "ki", "kd", "tau"} - set(v)
         if missing:
-            raise ValueError(f"missing bounds for {', '.join(sorted(missing))}")
-        if v["tau"][0] <= 0:
-            raise ValueError("tau: the lower bound must be > 0 (tau is a time constant)")
+            problems.append(f"missing bounds for {', '.join(sorted(missing))}")
+        for name, (lo, hi) in v.items():
+            if not lo <= hi:
+                problems.append(f"{name}: expected [low, high] with low <= high, got "
+                                f"[{lo}, {hi}]")
+        if "tau" in v and v["tau"][0] <= 0:
+            problems.append("tau: the lower bound must be > 0 (tau is a time constant)")
+        if problems:
+            raise ValueError("; ".join(problems))
         return v
 
 

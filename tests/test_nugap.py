@@ -85,8 +85,10 @@ def test_grid_sup_matches_exact_ncf_norm(P1, P2):
     assert g.winding_ok == e.winding_ok
     assert g.chordal_sup >= e.chordal_sup - 1e-6
     w = g.peak_frequency
-    if np.isfinite(w) and w > 0:  # the realized value agrees with the NCF formula at the peak
-        assert chordal(P1.freqresp(w), P2.freqresp(w)) == pytest.approx(g.chordal_sup, abs=1e-12)
+    if np.isfinite(w) and w > 0:  # the realized value agrees with the chordal formula at the peak
+        # (1e-8: nugap cancels common factors through np.roots, accurate to ~sqrt(eps) on the
+        # double roots that the strategy sometimes generates)
+        assert chordal(P1.freqresp(w), P2.freqresp(w)) == pytest.approx(g.chordal_sup, abs=1e-8)
 
 
 @PROPS

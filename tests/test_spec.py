@@ -1,0 +1,79 @@
+"""Spec loading: YAML 1.1 float trap, unknown keys, all errors at once with key paths."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from piezoctl.errors import SpecError
+from piezoctl.spec import load_spec, load_yaml, parse_spec
+
+MINIMAL = """
+plant:
+  family: "k/(s+a)"
+  parameters: {k: [1, 2], a: [1e0, 2.5e1]}
+nominal: {member: central}
+weight: {W1: "(0.5s+1)/(s+1e-3)"}
+"""
+
+
+def test_yaml11_exponent_floats_are_floats():
+    # plain PyYAML (YAML 1.1) reads 2.01e7 as a string: the trap the loader fixes
+    assert isinstance(yaml.safe_load("x: 2.01e7")["x"], str)
+    d = load_yaml("x: 2.01e7\ny: 1e-3\nz: -5E+2\nw: 7\nv: .5\ns: '1e3'")
+    assert d == {"x": 2.01e7, "y": 1e-3, "z": -500.0, "w": 7, "v": 0.5, "s": "1e3"}
+    assert isinstance(d["x"], float) and isinstance(d["w"], int)
+
+
+def test_minimal_spec_defaults():
+    s = parse_spec(MINIMAL)
+    assert s.plant.parameters["a"] == (1.0, 25.0)
+    assert s.pid.hka.n_samples == 50 and s.pid.pade_order == 2
+    assert s.performance.settling_band == 0.02
+
+
+def test_all_errors_at_once_with_key_paths():
+    bad = MINIMAL.replace("nominal: {member: central}", "nominal: {member: central, foo: 1}")
+    bad += "pid:\n  bounds: {kp: [2, 1], ki: [0, 1], kd: [0, 1], tau: [0, 1]}\n  hka: {n_best: 80}\n"
+    with pytest.raises(SpecError) as ei:
+        parse_spec(bad, "bad.yaml")
+    msg = str(ei.value)
+    assert msg.startswith("bad.yaml: 3 problems")
+    assert "nominal.foo: unknown key" in msg
+    assert "pid.bounds: kp: expected [low, high]" in msg
+    assert "tau: the lower bound must be > 0" in msg
+    assert "pid.hka: n_best must not exceed n_samples" in msg
+
+
+def test_expression_errors_name_the_key():
+    with pytest.raises(SpecError, match=r"weight.W1: expected '\)'"):
+        parse_spec(MINIMAL.replace("(0.5s+1)/(s+1e-3)", "(0.5s+1/(s+1e-3)"))
+    with pytest.raises(SpecError, match=r"plant.family: parameter\(s\) b have no bounds"):
+        parse_spec(MINIMAL.replace("k/(s+a)", "k/(s+a+b)"))
+
+
+def test_yaml_syntax_error_names_line_and_column():
+    with pytest.raises(SpecError, match=r"x.yaml:\d+:\d+: invalid YAML"):
+        parse_spec("plant:\n  family: 'k'\n  parameters: [1, 2\nnominal: 3\n", "x.yaml")
+
+
+def test_missing_file():
+    with pytest.raises(SpecError, match="not found"):
+        load_spec("does/not/exist.yaml")
+
+
+def test_paper_spec_loads_with_paper_values():
+    s, _ = load_spec("specs/paper.yaml")
+    assert s.plant.parameters == {"k": (370, 450), "a0": (2.01e7, 2.15e7), "a1": (50, 65)}
+    assert s.shaping.compare == {"kappa": 444.67, "alpha0": 2.026e7, "alpha1": 64.8}
+    assert s.pid.margin_bound == 0.4 and s.pid.hka.n_samples == 50
+
+
+def test_schema_command_prints_json_schema():
+    p = subprocess.run([sys.executable, "-m", "piezoctl", "schema"], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0
+    schema = json.loads(p.stdout)
+    assert "plant" in schema["properties"] and schema["additionalProperties"] is False
