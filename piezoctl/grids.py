@@ -21,13 +21,14 @@ def root_features(roots: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def seeded_grid(roots, delay: float = 0.0, per_decade: int = 60, span: float = 3.0,
-                zeta_min: float = 1e-5, local_points: int = 41, wmin=None, wmax=None
-                ) -> np.ndarray:
+                zeta_min: float = 1e-5, local_points: int = 41, wmin=None, wmax=None,
+                covered=()) -> np.ndarray:
     """Sorted positive frequency grid (rad/s) covering all poles/zeros in ``roots``.
 
     Covers ``[min|r|/10^span, max|r|*10^span]`` (extended to ``100/delay``) with ``per_decade``
     log points, plus ``local_points`` points at relative spacing ``zeta/8`` around each root
-    magnitude (capped at a total relative width of 2 decades/100).
+    magnitude (capped at a total relative width of 2 decades/100), except for roots inside one of
+    the ``covered`` (low, high) ranges (dense bands built separately).
     """
     mag, zeta = root_features(roots)
     if delay > 0:
@@ -44,22 +45,43 @@ def seeded_grid(roots, delay: float = 0.0, per_decade: int = 60, span: float = 3
         z = max(z, zeta_min)
         if z > 0.3:
             continue  # well damped: the base grid resolves it
+        if any(a <= m <= b for a, b in covered):
+            continue  # inside a dense band already
         step = z / 8.0
         offs = step * np.arange(-half, half + 1)
         parts.append(m * np.exp(offs))
         # a coarser skirt out to +-20 zeta so the shoulders of the peak are sampled too
         parts.append(m * np.exp(np.linspace(-20 * z, 20 * z, local_points)))
-    w = np.unique(np.concatenate(parts))
-    return w[(w > 0) & np.isfinite(w)]
+    return dedupe(np.concatenate(parts))
 
 
-def band_grid(mag_lo: float, mag_hi: float, zeta: float, pad: float = 20.0) -> np.ndarray:
-    """Points covering a band of resonance frequencies [mag_lo, mag_hi] at spacing zeta/8."""
+def dedupe(w: np.ndarray, rtol: float = 1e-10) -> np.ndarray:
+    """Sorted unique positive frequencies without near-duplicates (relative gap < rtol)."""
+    w = np.unique(w[(w > 0) & np.isfinite(w)])
+    if w.size < 2:
+        return w
+    keep = np.concatenate([[True], np.diff(w) > rtol * w[1:]])
+    return w[keep]
+
+
+def band_grid(mag_lo: float, mag_hi: float, zeta: float, pad: float = 20.0,
+              per_zeta: float = 8.0) -> np.ndarray:
+    """Points covering a band of resonance frequencies [mag_lo, mag_hi].
+
+    Relative spacing zeta/``per_zeta`` within 3 zeta of the band (where the peaks are), zeta/4
+    out to ``pad`` zeta on both sides (the flanks, smooth there).
+    """
     zeta = max(zeta, 1e-5)
-    lo = mag_lo * np.exp(-pad * zeta)
-    hi = mag_hi * np.exp(pad * zeta)
-    n = int(np.ceil(np.log(hi / lo) / (zeta / 8.0))) + 1
-    return np.exp(np.linspace(np.log(lo), np.log(hi), min(n, 20000)))
+
+    def span(lo, hi, step):
+        n = int(np.ceil(np.log(hi / lo) / step)) + 1
+        return np.exp(np.linspace(np.log(lo), np.log(hi), min(n, 20000)))
+
+    c_lo, c_hi = mag_lo * np.exp(-3 * zeta), mag_hi * np.exp(3 * zeta)
+    core = span(c_lo, c_hi, zeta / per_zeta)
+    left = span(mag_lo * np.exp(-pad * zeta), c_lo, zeta / 4.0)[:-1]
+    right = span(c_hi, mag_hi * np.exp(pad * zeta), zeta / 4.0)[1:]
+    return np.concatenate([left, core, right])
 
 
 def refine_max(f, w: np.ndarray, values: np.ndarray, n_peaks: int = 4, xatol: float = 1e-10

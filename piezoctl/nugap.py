@@ -28,7 +28,7 @@ from piezoctl.errors import InputError
 from piezoctl.expr import RationalBatch, poly_add, poly_mul
 from piezoctl.family import Box, Family, batch_pairs
 from piezoctl.hka import hka
-from piezoctl.grids import band_grid, refine_max, root_features, seeded_grid
+from piezoctl.grids import band_grid, dedupe, refine_max, root_features, seeded_grid
 from piezoctl.roots import batch_roots, mirror, rhp_count
 from piezoctl.system import DelayTF, as_system
 
@@ -52,7 +52,7 @@ def chordal_pairs(n1, d1, n2, d2) -> np.ndarray:
     """Chordal distance from homogeneous pairs p = n/d (exact where d = 0)."""
     num = np.abs(n1 * d2 - n2 * d1)
     den = np.sqrt((np.abs(n1) ** 2 + np.abs(d1) ** 2) * (np.abs(n2) ** 2 + np.abs(d2) ** 2))
-    return num / den
+    return np.minimum(num / den, 1.0)  # <= 1 mathematically; rounding can give 1 + 2e-16
 
 
 @dataclass(frozen=True)
@@ -288,26 +288,17 @@ def _nugap_ncf(G1: DelayTF, G2: DelayTF) -> NugapResult:
 
 
 # --- batches and the worst case over a box -------------------------------------------------
-def family_grid(systems: list[DelayTF], family: Family, box: Box, per_decade: int = 60,
-                n_grid: int = 3) -> np.ndarray:
-    """Frequency grid for a family over a box.
-
-    Seeded (methods notes section 3) at the poles and zeros of ``systems`` and of the box-centre
-    member, plus, for every lightly damped root of the family, a band at spacing zeta_min/8 over
-    the range of magnitudes that root takes on a ``n_grid``^n grid of the box (a resonance moves
-    with theta; the band follows it) and 200 points per decade within a factor 3 of the band.
-    Starts at w = 0.
-    """
+def family_bands(family: Family, box: Box, n_grid: int = 3) -> tuple[list, list]:
+    """Lightly damped roots of a family over a box: bands (lo, hi, zeta_min) of magnitudes each
+    root takes on a ``n_grid``^n grid of the box, and the other roots (to seed)."""
     r = family.batch(box.grid(n_grid))
-    center = family.member(box.center)
-    parts_roots = [_roots_of(*systems, center)]
-    bands = []
+    bands, other = [], []
     for c in (r.num, r.den):
         if c.shape[1] <= 1:
             continue
         roots = batch_roots(c)
         if isinstance(roots, list):  # degree changes inside the box: seed every member
-            parts_roots.append(np.concatenate(roots))
+            other.append(np.concatenate(roots))
             continue
         srt = np.sort_complex(roots)  # track each root across the box
         mag = np.abs(srt)
@@ -315,20 +306,58 @@ def family_grid(systems: list[DelayTF], family: Family, box: Box, per_decade: in
         for j in range(mag.shape[1]):
             zj = float(np.min(zeta[:, j]))
             if 0 < zj < 0.3 and np.all(mag[:, j] > 0):
-                lo, hi = float(mag[:, j].min()), float(mag[:, j].max())
-                bands.append(band_grid(lo, hi, zj))
-                # the shoulders of a resonance (phase differences against the reference) peak
-                # within a factor ~3 of it: 200 points per decade there
-                bands.append(np.logspace(np.log10(lo / 3), np.log10(hi * 3),
-                                         int(200 * np.log10(9 * hi / lo)) + 1))
+                bands.append((float(mag[:, j].min()), float(mag[:, j].max()), zj))
             elif zj == 0 or not np.all(mag[:, j] > 0):
-                parts_roots.append(srt[:, j])
-    roots = np.concatenate(parts_roots)
-    delays = [S.delay for S in systems] + list(r.delay)
+                other.append(srt[:, j])
+    return bands, other
+
+
+def _merge_bands(bands: list) -> list:
+    """Merge overlapping (lo, hi, zeta) bands (padding included), keeping the smallest zeta."""
+    out = []
+    for lo, hi, z in sorted(bands):
+        if out and lo * np.exp(-20 * z) <= out[-1][1] * np.exp(20 * out[-1][2]):
+            a, b, zz = out[-1]
+            out[-1] = (a, max(b, hi), min(zz, z))
+        else:
+            out.append((lo, hi, z))
+    return out
+
+
+def family_grid(systems: list[DelayTF], families: list[tuple[Family, Box]] | Family,
+                box: Box | None = None, per_decade: int = 40, n_grid: int = 3,
+                per_zeta: float = 8.0) -> np.ndarray:
+    """Frequency grid for one or more families over their boxes.
+
+    Seeded (methods notes section 3) at the poles and zeros of ``systems`` and of each box-centre
+    member, plus, for every lightly damped root of a family, a band at spacing
+    zeta_min/``per_zeta`` over the range of magnitudes that root takes on a ``n_grid``^n grid of
+    the box (a resonance moves with theta; the band follows it; overlapping bands are merged)
+    and 200 points per decade within a factor 3 of the band; batch maxima are refined by
+    parabolic interpolation (relative errors below 2e-5 in the tests). Starts at w = 0.
+    """
+    if isinstance(families, Family):
+        families = [(families, box)]
+    seeds = [_roots_of(*systems, *[f.member(b.center) for f, b in families])]
+    bands = []
+    delays = [S.delay for S in systems]
+    for fam, bx in families:
+        bd, other = family_bands(fam, bx, n_grid)
+        bands += bd
+        seeds += other
+        delays += list(fam.batch(bx.vertices()).delay)
     dmax = max(delays) if np.ptp(delays) > 0 else 0.0
-    w = np.unique(np.concatenate([seeded_grid(roots, delay=dmax, per_decade=per_decade)]
-                                 + bands))
-    return np.concatenate([[0.0], w])
+    merged = _merge_bands(bands)
+    covered = [(lo * np.exp(-3 * z), hi * np.exp(3 * z)) for lo, hi, z in merged]
+    parts = [seeded_grid(np.concatenate(seeds), delay=dmax, per_decade=per_decade,
+                         covered=covered)]
+    for lo, hi, z in merged:
+        parts.append(band_grid(lo, hi, z, per_zeta=per_zeta))
+        # the shoulders of a resonance (phase differences against the reference) peak
+        # within a factor ~3 of it: 200 points per decade there
+        parts.append(np.logspace(np.log10(lo / 3), np.log10(hi * 3),
+                                 int(200 * np.log10(9 * hi / lo)) + 1))
+    return np.concatenate([[0.0], dedupe(np.concatenate(parts))])
 
 
 def _powers(w: np.ndarray, n: int, scale_deg: int) -> tuple[np.ndarray, np.ndarray]:
@@ -350,7 +379,7 @@ def _powers(w: np.ndarray, n: int, scale_deg: int) -> tuple[np.ndarray, np.ndarr
     return R, I
 
 
-def chordal_max_rational(ref_num, ref_den, num, den, w, chunk: int = 64):
+def chordal_max_rational(ref_num, ref_den, num, den, w, chunk: int = 32):
     """max over the grid of the chordal distance between a reference and a batch, rational parts.
 
     Real arithmetic only: polynomial values as matrix products (coefficients x powers of w),
@@ -368,6 +397,8 @@ def chordal_max_rational(ref_num, ref_den, num, den, w, chunk: int = 64):
     n1r, n1i = re_im(np.atleast_2d(ref_num))
     d1r, d1i = re_im(np.atleast_2d(ref_den))
     N1 = n1r ** 2 + n1i ** 2 + d1r ** 2 + d1i ** 2
+    with np.errstate(divide="ignore"):
+        logw = np.log(w)
     B = num.shape[0]
     vmax = np.empty(B)
     imax = np.empty(B, dtype=int)
@@ -381,7 +412,7 @@ def chordal_max_rational(ref_num, ref_den, num, den, w, chunk: int = 64):
         k2 = (xr * xr + xi * xi) / ((n2r * n2r + n2i * n2i + d2r * d2r + d2i * d2i) * N1)
         i = np.argmax(k2, axis=1)
         imax[a:b] = i
-        vmax[a:b] = np.sqrt(k2[np.arange(b - a), i])
+        vmax[a:b] = np.minimum(np.sqrt(_parabolic_peak(k2, i, logw)), 1.0)
 
     starts = range(0, B, chunk)
     if B >= 4 * chunk and _THREADS > 1:
@@ -391,6 +422,32 @@ def chordal_max_rational(ref_num, ref_den, num, den, w, chunk: int = 64):
         for a in starts:
             block(a)
     return vmax, imax
+
+
+def _parabolic_peak(k2: np.ndarray, i: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Peak value of the parabola through the sampled maximum and its two neighbours (in log w).
+
+    Turns the O(h^2) error of a sampled maximum into O(h^4); rows whose maximum sits at an end of
+    the grid (or at w = 0) keep the sampled value.
+    """
+    rows = np.arange(k2.shape[0])
+    n = k2.shape[1]
+    y1 = k2[rows, i]
+    ok = (i > 0) & (i < n - 1)
+    im, ip = np.clip(i - 1, 0, n - 1), np.clip(i + 1, 0, n - 1)
+    ok &= np.isfinite(x[im]) & (x[im] < x[i] - 1e-12) & (x[ip] > x[i] + 1e-12)
+    d0 = np.where(ok, x[im] - x[i], -1.0)
+    d2 = np.where(ok, x[ip] - x[i], 1.0)
+    s0 = (k2[rows, im] - y1) / d0
+    s2 = (k2[rows, ip] - y1) / d2
+    c = (s0 - s2) / (d0 - d2)
+    bcoef = s0 - c * d0
+    good = ok & (c < 0)
+    t = np.where(good, -bcoef / (2 * np.where(good, c, -1.0)), 0.0)
+    t = np.clip(t, d0, d2)
+    peak = y1 + bcoef * t + c * t * t
+    good &= np.isfinite(peak)
+    return np.where(good, np.maximum(peak, y1), y1)
 
 
 _THREADS = min(4, os.cpu_count() or 1)
@@ -535,10 +592,11 @@ def worst_case_nugap(nominal, family: Family, box: Box, *, n_samples: int = 50,
                   n_best=n_best, alpha=alpha, max_iter=max_iter, seed=seed, maximize=True,
                   x0=V[iv])
         nfev += res.nfev
-        cand = [V[iv], res.x]
+        top = np.argsort(-vvals)[:3]  # vertices can tie within grid error: refine the top three
+        cand = [V[i] for i in top] + [res.x]
         hka_value, history = res.fun, res.history
     else:
-        cand, hka_value, history = [V[iv]], float(vvals[iv]), []
+        cand, hka_value, history = [V[i] for i in np.argsort(-vvals)[:3]], float(vvals[iv]), []
     best = None
     for th in cand:
         r = members(np.asarray(th)[None])

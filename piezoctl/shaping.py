@@ -79,9 +79,41 @@ def shaped_batch(plants: RationalBatch, filters: RationalBatch) -> RationalBatch
 
 def shaping_grid(nominal: DelayTF, family: Family, box: Box, sfam: Family,
                  sbox: Box) -> np.ndarray:
-    """Frequency grid following both the plants' resonances and the filter's zeros."""
-    return np.unique(np.concatenate([family_grid([nominal], family, box),
-                                     family_grid([nominal], sfam, sbox)]))
+    """Frequency grid following both the plants' resonances and the filter's zeros.
+
+    The shaped plant G F has a pole-zero doublet (plant resonance against filter zeros) whose
+    chordal-distance peak is narrower than a single resonance: the bands use spacing zeta/24
+    (peak error about 0.02 %, against 0.2 % at zeta/8).
+    """
+    return family_grid([nominal], [(family, box), (sfam, sbox)], per_zeta=24.0)
+
+
+def _polish(per_plant, x0: np.ndarray, box: Box, maxiter: int = 60):
+    """Epigraph polish of the min-max with SLSQP (scipy): minimize t s.t. t >= d_m(x) per plant.
+
+    At a min-max optimum several plants tie, a kink where simplex and population methods stall;
+    in the epigraph form each plant is a smooth constraint. ``per_plant(X)`` returns the (N, M)
+    nu-gaps; finite-difference gradients in box-scaled coordinates.
+    """
+    from scipy.optimize import minimize
+
+    lo, hi = box.lower, box.upper
+    width = np.where(hi > lo, hi - lo, 1.0)
+    n = len(lo)
+    calls = [0]
+
+    def d(z):
+        calls[0] += 1
+        return per_plant((lo + np.clip(z, 0, 1) * width)[None, :])[0]
+
+    z0 = np.clip((x0 - lo) / width, 0, 1)
+    t0 = float(np.max(d(z0)))
+    cons = [{"type": "ineq", "fun": lambda v: v[n] - d(v[:n])}]
+    r = minimize(lambda v: v[n], np.append(z0, t0), method="SLSQP", constraints=cons,
+                 bounds=[(0, 1)] * n + [(0, 1)],
+                 options={"maxiter": maxiter, "ftol": 1e-10, "eps": 1e-7})
+    z = np.clip(r.x[:n], 0, 1)
+    return lo + z * width, float(np.max(d(z))), calls[0]
 
 
 def evaluate_filter(nominal: DelayTF, family: Family, box: Box, F: DelayTF, params: dict,
@@ -94,7 +126,7 @@ def evaluate_filter(nominal: DelayTF, family: Family, box: Box, F: DelayTF, para
 def design_shaping_filter(nominal: DelayTF, family: Family, box: Box, sfam: Family,
                           sbox: Box, *, n_samples: int = 50, n_best: int = 3,
                           alpha: float = 0.3, max_iter: int = 60, tol: float = 0.005,
-                          seed: int = 0, inner_grid: int = 3, rounds: int = 3,
+                          seed: int = 0, inner_grid: int = 2, rounds: int = 4,
                           worst_case: dict | None = None, compare: dict | None = None,
                           progress=None) -> ShapingResult:
     """Problem (13): the filter parameters minimizing the worst-case nu-gap d(G(theta) F, G_nom).
@@ -113,7 +145,7 @@ def design_shaping_filter(nominal: DelayTF, family: Family, box: Box, sfam: Fami
     wc_settings = {"n_samples": n_samples, "n_best": n_best, "alpha": alpha,
                    "max_iter": (worst_case or {}).get("max_iter", 40)}
     grid = shaping_grid(nominal, family, box, sfam, sbox)
-    inner = box.grid(inner_grid)
+    inner = np.unique(np.vstack([box.grid(inner_grid), box.center[None, :]]), axis=0)
     rng = np.random.default_rng(seed)
     x0 = None
     history: list = []
@@ -124,9 +156,12 @@ def design_shaping_filter(nominal: DelayTF, family: Family, box: Box, sfam: Fami
         plants = family.batch(inner)
         M = len(inner)
 
-        def cost(X):
+        def per_plant(X):
             vals = nugap_batch(nominal, shaped_batch(plants, sfam.batch(X)), grid).values
-            return vals.reshape(len(X), M).max(axis=1)
+            return vals.reshape(len(X), M)
+
+        def cost(X):
+            return per_plant(X).max(axis=1)
 
         res = hka(cost, np.column_stack([sbox.lower, sbox.upper]), n_samples=n_samples,
                   n_best=n_best, alpha=alpha, max_iter=max_iter, tol=tol,
@@ -134,6 +169,11 @@ def design_shaping_filter(nominal: DelayTF, family: Family, box: Box, sfam: Fami
                   callback=(lambda k, r: progress(k, max_iter * rounds)) if progress else None)
         nfev += res.nfev * M
         history.extend(res.history)
+        x_pol, f_pol, n_pol = _polish(per_plant, res.x, sbox)
+        nfev += n_pol * M
+        if f_pol < res.fun:
+            res.x, res.fun = x_pol, f_pol
+            history.append(f_pol)
         F = sfam.member(res.x)
         wc: WorstCaseNugap = worst_case_nugap(nominal, family, box, transform=F,
                                               seed=int(rng.integers(2 ** 31)), grid=grid,

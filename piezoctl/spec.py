@@ -129,9 +129,9 @@ class ShapingSpec(_Model):
     compare: Optional[dict[str, float]] = Field(
         None, description="a given filter to evaluate too (e.g. the paper's printed one)")
     hka: HKASettings = HKASettings(max_iter=60)
-    inner_grid: int = Field(3, ge=2, le=6, description="plants per axis used inside the "
-                                                       "min-max (vertices included)")
-    rounds: int = Field(3, ge=1, le=10, description="max rounds adding the worst plant found "
+    inner_grid: int = Field(2, ge=2, le=6, description="plants per axis of the inner set used "
+                            "inside the min-max (2 = the vertices; the centre is added)")
+    rounds: int = Field(4, ge=1, le=10, description="max rounds adding the worst plant found "
                                                     "by the full search to the inner set")
 
     _b = field_validator("parameters")(_check_bounds)

@@ -139,8 +139,9 @@ def test_batch_matches_pairs():
     b = nugap_batch(G0, fam.batch(thetas), w)
     for th, v in zip(thetas, b.values):
         exact = nugap(G0, fam.member(th)).value
-        assert v <= exact + 1e-12  # grid value never above the refined supremum
-        assert v == pytest.approx(exact, rel=2e-3)
+        # batch values: sampled maximum + parabolic peak interpolation (O(h^4)); the refined
+        # pair value is the reference
+        assert v == pytest.approx(exact, rel=2e-5)
 
 
 def test_worst_case_small_box_against_brute_force():
