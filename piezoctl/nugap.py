@@ -433,11 +433,13 @@ def _parabolic_peak(k2: np.ndarray, i: np.ndarray, x: np.ndarray) -> np.ndarray:
     rows = np.arange(k2.shape[0])
     n = k2.shape[1]
     y1 = k2[rows, i]
-    ok = (i > 0) & (i < n - 1)
     im, ip = np.clip(i - 1, 0, n - 1), np.clip(i + 1, 0, n - 1)
-    ok &= np.isfinite(x[im]) & (x[im] < x[i] - 1e-12) & (x[ip] > x[i] + 1e-12)
-    d0 = np.where(ok, x[im] - x[i], -1.0)
-    d2 = np.where(ok, x[ip] - x[i], 1.0)
+    xm, x0, xp = x[im], x[i], x[ip]
+    ok = (i > 0) & (i < n - 1) & np.isfinite(xm) & np.isfinite(x0)
+    xm, x0, xp = np.where(ok, xm, -1.0), np.where(ok, x0, 0.0), np.where(ok, xp, 1.0)
+    ok &= (xm < x0 - 1e-12) & (xp > x0 + 1e-12)
+    d0 = np.where(ok, xm - x0, -1.0)
+    d2 = np.where(ok, xp - x0, 1.0)
     s0 = (k2[rows, im] - y1) / d0
     s2 = (k2[rows, ip] - y1) / d2
     c = (s0 - s2) / (d0 - d2)
