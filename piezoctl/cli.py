@@ -170,10 +170,10 @@ OUT_OPT = typer.Option(None, "--out", help="Artifact folder (default results/<sp
 SEED_OPT = typer.Option(None, "--seed", help="Override the spec's seed.")
 
 
-def _stage(name: str, spec: Path, out, seed, json_out: bool):
+def _stage(name: str, spec: Path, out, seed, json_out: bool, plots=None):
     from piezoctl import pipeline
 
-    doc = pipeline.run_stage(name, spec, out=out, seed=seed, quiet=json_out)
+    doc = pipeline.run_stage(name, spec, out=out, seed=seed, quiet=json_out, plots=plots)
     if json_out:
         _emit_json(doc)
     return doc
@@ -259,6 +259,105 @@ def _summary(res: dict):
     rows.append(("meets spec", _fmt(res["meets_spec"]) + ("" if res["meets_spec"] else
                                                           f" ({res['meets_spec_reason']})")))
     _table(f"design {res['name']}", rows)
+
+
+@app.command()
+@guarded
+def identify(args: List[str] = typer.Argument(..., metavar="SPEC | DATA...",
+                                              help="A spec with an `identify` section, or "
+                                                   "measurement files (CSV/TSV)."),
+             out: Optional[Path] = OUT_OPT, json_out: bool = JSON_OPT,
+             time_col: Optional[str] = typer.Option(None, "--time-col",
+                                                    help="Time column (name or 0-based index)."),
+             input_col: str = typer.Option("0", "--input-col", help="Input column."),
+             output_col: str = typer.Option("1", "--output-col", help="Output column."),
+             no_header: bool = typer.Option(False, "--no-header", help="The files have no "
+                                                                        "header line."),
+             sample_rate: Optional[float] = typer.Option(None, "--sample-rate",
+                                                         help="Hz, when there is no time "
+                                                              "column."),
+             delimiter: Optional[str] = typer.Option(None, "--delimiter",
+                                                     help="Default: detect."),
+             u_offset: str = typer.Option("first", "--u-offset",
+                                          help="first | mean | none | mean:N | value."),
+             y_offset: str = typer.Option("first", "--y-offset", help="As --u-offset."),
+             num_order: int = typer.Option(1, "--num-order"),
+             den_order: int = typer.Option(2, "--den-order"),
+             zero: List[float] = typer.Option([], "--zero", help="Fixed zero factor (s + z); "
+                                                                  "repeatable."),
+             fix: List[str] = typer.Option([], "--fix", help="NAME=VALUE; repeatable."),
+             no_delay: bool = typer.Option(False, "--no-delay", help="Do not estimate t0."),
+             margin_pct: float = typer.Option(0.0, "--margin", help="Widen the box (%)."),
+             no_plots: bool = typer.Option(False, "--no-plots")):
+    """Output-error identification of (b1 s + b0) e^(-t0 s)/(s^2 + a1 s + a0), Section 3.1."""
+    from piezoctl.errors import InputError
+
+    if len(args) == 1 and args[0].endswith((".yaml", ".yml")):
+        doc = _stage("identify", Path(args[0]), out, None, json_out,
+                     plots=False if no_plots else None)
+        if not json_out:
+            _identify_table(doc)
+        return
+    from piezoctl import pipeline
+    from piezoctl.data import load_experiment
+    from piezoctl.identify import Structure, identify as _identify
+    from piezoctl.output import atomic_write_json, package_versions
+
+    def col(c):
+        return int(c) if c is not None and c.lstrip("-").isdigit() else c
+
+    def off(v):
+        try:
+            return float(v)
+        except ValueError:
+            return v
+
+    fixed = {}
+    for item in fix:
+        if "=" not in item:
+            raise InputError(f"--fix: expected NAME=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        try:
+            fixed[k.strip()] = float(v)
+        except ValueError:
+            raise InputError(f"--fix {k}: {v!r} is not a number") from None
+    exps = [load_experiment(a, time_col=col(time_col), input_col=col(input_col),
+                            output_col=col(output_col), header=False if no_header else None,
+                            sample_rate=sample_rate, delimiter=delimiter,
+                            u_offset=off(u_offset), y_offset=off(y_offset)) for a in args]
+    st = Structure(num_order, den_order, tuple(zero), fixed, not no_delay)
+    res = _identify(exps, st, margin_percent=margin_pct)
+    doc = {"stage": "identify", "provenance": {"files": list(args),
+                                               "versions": package_versions()},
+           **res.to_dict()}
+    out_dir = out or Path("results") / "identify"
+    pipeline.write_identify_outputs(out_dir, res, plots=not no_plots)
+    atomic_write_json(out_dir / "identify.json", doc)
+    if json_out:
+        _emit_json(doc)
+    else:
+        _identify_table(doc)
+
+
+def _identify_table(doc: dict):
+    from rich.table import Table
+
+    for e in doc["experiments"]:
+        t = Table(title=f"{e['name']}: fit {e['fit_percent']:.2f} % "
+                        f"(static gain only: {e['static_fit_percent']:.2f} %)",
+                  title_justify="left")
+        for c in ("parameter", "value", "std. error", "determined", "note"):
+            t.add_column(c)
+        for k, p in e["params"].items():
+            t.add_row(k, f"{p['value']:.8g}", f"{p['se']:.3g}",
+                      "yes" if p["determined"] else "NO", p["note"])
+        g = e["static_gain"]
+        t.add_row("static gain", f"{g['value']:.8g}", f"{g['se']:.3g}",
+                  "yes" if g["determined"] else "NO", g["note"])
+        _stderr().print(t)
+        for n in e["notes"]:
+            _stderr().print(f"  note: {n}")
+    _stderr().print(f"parameter box: {doc['box']}")
 
 
 @app.command()

@@ -177,7 +177,11 @@ def discrete_filter(num, den, t0: float, dt: float) -> tuple[np.ndarray, np.ndar
 
 
 def simulate(num, den, t0: float, u: np.ndarray, dt: float) -> np.ndarray:
-    """Response of num/den e^{-t0 s} to u (at rest before t = 0, linear between samples)."""
+    """Response of num/den e^{-t0 s} to u, exact for u linear between samples.
+
+    The system is at rest with u = 0 before the first sample; if u[0] != 0 the input ramps from
+    0 to u[0] over the interval before t = 0 (deviation data with u[0] = 0 are unaffected).
+    """
     if len(den) == 1:  # a pure gain: the delayed input itself (exact for linear pieces)
         k = np.arange(len(u)) * dt
         return (num[-1] / den[0]) * np.interp(k - max(t0, 0.0), k, u, left=0.0)
@@ -213,6 +217,7 @@ class ExperimentFit:
     fit_percent: float
     residual_rms: float
     static_fit_percent: float
+    static_delay: float
     dynamics_determined: bool
     excitation_bandwidth: float
     model: str
@@ -227,6 +232,7 @@ class ExperimentFit:
                 "params": {k: v.to_dict() for k, v in self.params.items()},
                 "static_gain": self.static_gain.to_dict(), "fit_percent": self.fit_percent,
                 "residual_rms": self.residual_rms, "static_fit_percent": self.static_fit_percent,
+                "static_delay": self.static_delay,
                 "dynamics_determined": self.dynamics_determined,
                 "excitation_bandwidth": self.excitation_bandwidth, "model": self.model,
                 "notes": self.notes, "offsets": self.offsets}
@@ -253,16 +259,27 @@ def _fit_percent(y, yhat) -> float:
 
 
 def _static_fit(exp: Experiment, t0_grid) -> tuple[float, float, float]:
-    """Best y ~ K u(t - t0) + c over the delay grid: (fit %, K, t0)."""
-    best = (-np.inf, 0.0, 0.0)
-    for t0 in t0_grid:
+    """Best static model y ~ K u(t - t0) + c: (fit %, K, t0), t0 continuous (grid of whole
+    samples, then a bounded scalar search around the best one)."""
+    from scipy.optimize import minimize_scalar
+
+    def solve(t0):
         x = simulate([1.0], [1.0], t0, exp.u, exp.dt)
         X = np.column_stack([x, np.ones_like(x)])
         (K, c), *_ = np.linalg.lstsq(X, exp.y, rcond=None)
-        fit = _fit_percent(exp.y, X @ [K, c])
-        if fit > best[0]:
-            best = (fit, K, t0)
-    return best
+        return _fit_percent(exp.y, X @ [K, c]), float(K)
+
+    fits = [solve(t0)[0] for t0 in t0_grid]
+    i = int(np.argmax(fits))
+    lo, hi = t0_grid[max(i - 1, 0)], t0_grid[min(i + 1, len(t0_grid) - 1)]
+    t0 = float(t0_grid[i])
+    if hi > lo:
+        r = minimize_scalar(lambda t: -solve(t)[0], bounds=(lo, hi), method="bounded",
+                            options={"xatol": 1e-6 * exp.dt})
+        if -r.fun > fits[i]:
+            t0 = float(r.x)
+    fit, K = solve(t0)
+    return fit, K, t0
 
 
 def _starts(st: Structure, exp: Experiment, t0_max: float, n_keep: int = 4):
@@ -404,7 +421,7 @@ def fit_experiment(exp: Experiment, st: Structure | None = None, *, t0_max: floa
                   enumerate(np.diag(np.maximum(np.abs(theta) * 1e-6, 1e-12)))])
     K_se = float(np.sqrt(max(g @ cov @ g, 0))) if np.all(np.isfinite(cov)) else np.inf
     t0grid = np.unique(np.clip(np.arange(0, 51) * dt, 0, t0_max))
-    sfit, sK, _ = _static_fit(exp, t0grid)
+    sfit, sK, st0 = _static_fit(exp, t0grid)
     wexc = excitation_bandwidth(exp.u, dt)
     poles = np.roots(den) if len(den) > 1 else np.zeros(0)
     wmodel = float(np.max(np.abs(poles))) if poles.size else 0.0
@@ -446,8 +463,8 @@ def fit_experiment(exp: Experiment, st: Structure | None = None, *, t0_max: floa
     Krel = abs(K_se / K) if K not in (0, np.inf) else np.inf
     gain = ParameterEstimate(float(K), K_se, Krel, bool(Krel <= REL_SE_DETERMINED),
                              "num(0)/den(0)" + ("" if dyn_ok else
-                                                "; from the static fit (dynamics not "
-                                                "determined)"))
+                                                f"; from the static model y = K u(t - "
+                                                f"{st0:.4g} s) + c (dynamics not determined)"))
     undetermined = [n for n, pe in params.items() if not pe.determined]
     if undetermined:
         notes.append("not determined by these data: " + ", ".join(undetermined))
@@ -455,6 +472,7 @@ def fit_experiment(exp: Experiment, st: Structure | None = None, *, t0_max: floa
         name=exp.name, source=exp.source, n_samples=exp.n, sample_time=dt,
         structure=st.describe(), params=params, static_gain=gain, fit_percent=fit,
         residual_rms=float(np.sqrt(np.mean((exp.y - yhat) ** 2))), static_fit_percent=sfit,
+        static_delay=st0,
         dynamics_determined=dyn_ok, excitation_bandwidth=wexc, model=st.expression(vals),
         notes=notes, offsets={"u": exp.u_offset, "y": exp.y_offset}, y_hat=yhat, experiment=exp)
 

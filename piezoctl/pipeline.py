@@ -20,9 +20,9 @@ from piezoctl.output import (EXIT_OK, EXIT_SPEC_NOT_MET, atomic_write_csv, atomi
 from piezoctl.problem import Problem, build_problem
 from piezoctl.spec import Spec, load_spec
 
-STAGES = ("nugap", "shape", "pid", "hinf", "verify")
-ARTIFACT = {"nugap": "nugap.json", "shape": "shaping.json", "pid": "pid.json",
-            "hinf": "hinf.json", "verify": "verify.json"}
+STAGES = ("identify", "nugap", "shape", "pid", "hinf", "verify")
+ARTIFACT = {"identify": "identify.json", "nugap": "nugap.json", "shape": "shaping.json",
+            "pid": "pid.json", "hinf": "hinf.json", "verify": "verify.json"}
 
 
 @dataclass
@@ -30,13 +30,35 @@ class Context:
     spec: Spec
     text: str
     path: Path
-    problem: Problem
     out: Path
     seed: int
     quiet: bool
     console: object
     progress: object = None
     verify_objects: dict | None = None
+    plots: bool | None = None       # None: the spec's output.plots
+    extra_files: list = None        # files written by stages besides their artifact
+    _problem: Problem | None = None
+
+    def __post_init__(self):
+        self.extra_files = []
+
+    @property
+    def do_plots(self) -> bool:
+        return self.spec.output.plots if self.plots is None else self.plots
+
+    @property
+    def problem(self) -> Problem:
+        """Built on first use: with `plant.identified: identify` it needs this run's
+        identify.json (checked against the spec and seed like any upstream artifact)."""
+        if self._problem is None:
+            art = None
+            if self.spec.plant.identified == "identify":
+                read_artifact(self, "identify")
+                art = self.out / ARTIFACT["identify"]
+            self._problem = build_problem(self.spec, base_dir=self.path.parent,
+                                          identify_artifact=art)
+        return self._problem
 
     @property
     def provenance(self) -> dict:
@@ -59,9 +81,11 @@ def open_context(spec_path, out=None, seed=None, quiet=False) -> Context:
         spec = spec.model_copy(update={"seed": int(seed)})
     name = spec.name or path.stem
     out_dir = Path(out) if out is not None else Path(spec.output.dir or Path("results") / name)
-    problem = build_problem(spec, base_dir=path.parent)
     console = Console(stderr=True, highlight=False, quiet=False)
-    return Context(spec, text, path, problem, out_dir, spec.seed, quiet, console)
+    ctx = Context(spec, text, path, out_dir, spec.seed, quiet, console)
+    if spec.plant.identified != "identify":
+        ctx.problem  # noqa: B018 (validate the spec's numbers before any stage runs)
+    return ctx
 
 
 def write_artifact(ctx: Context, stage: str, doc: dict) -> Path:
@@ -103,6 +127,57 @@ def _done(ctx: Context, cb):
 
 
 # --- stages ------------------------------------------------------------------------------------
+def stage_identify(ctx: Context) -> dict:
+    """Section 3.1: output-error fits of the spec's experiments and the parameter box."""
+    from piezoctl.data import load_experiment
+    from piezoctl.identify import Structure, identify
+
+    s = ctx.spec
+    if s.identify is None:
+        raise InputError(f"{ctx.path}: the spec has no `identify` section")
+    exps = []
+    for i, e in enumerate(s.identify.experiments):
+        f = Path(e.file)
+        if not f.is_absolute():
+            f = ctx.path.parent / f
+        exps.append(load_experiment(f, time_col=e.time_col, input_col=e.input_col,
+                                    output_col=e.output_col, header=e.header,
+                                    sample_rate=e.sample_rate, delimiter=e.delimiter,
+                                    u_offset=e.u_offset, y_offset=e.y_offset, units=e.units,
+                                    name=e.name, t_start=e.t_start, t_stop=e.t_stop))
+    st_ = s.identify.structure
+    st = Structure(st_.num_order, st_.den_order, tuple(st_.zeros), dict(st_.fixed), st_.delay,
+                   st_.offset)
+    res = identify(exps, st, box_parameters=s.identify.box_parameters,
+                   margin_percent=s.identify.margin_percent, t0_max=s.identify.t0_max)
+    doc = res.to_dict()
+    ctx.extra_files += write_identify_outputs(ctx.out, res, plots=ctx.do_plots)
+    for f in res.experiments:
+        ctx.log(f"[bold]identify[/] {f.name}: fit {f.fit_percent:.2f} %, "
+                + ", ".join(f"{k}={pe.value:.6g}±{pe.se:.2g}" + ("" if pe.determined else " (?)")
+                            for k, pe in f.params.items() if pe.note != "fixed"))
+        for note in f.notes:
+            ctx.log(f"  [yellow]{note}[/]")
+    ctx.log(f"[bold]identify[/]: parameter box {doc['box']}")
+    write_artifact(ctx, "identify", doc)
+    return doc
+
+
+def write_identify_outputs(out: Path, res, plots: bool = True) -> list[Path]:
+    """Per experiment: CSV of measured against simulated output; plots of fits and residuals."""
+    files = []
+    for f in res.experiments:
+        e = f.experiment
+        files.append(atomic_write_csv(out / f"identify_{f.name}.csv",
+                                      ["time_s", "u", "y_measured", "y_model", "residual"],
+                                      [e.t, e.u, e.y, f.y_hat, e.y - f.y_hat]))
+    if plots and res.experiments:
+        from piezoctl.plots import plot_identify
+
+        files += plot_identify(out, res)
+    return files
+
+
 def stage_nugap(ctx: Context) -> dict:
     """Worst-case nu-gap of the family around its central plant (problem 7), and around the
     nominal when the nominal is a family member."""
@@ -254,12 +329,13 @@ def stage_verify(ctx: Context) -> dict:
     return doc
 
 
-STAGE_FUNCS = {"nugap": stage_nugap, "shape": stage_shape, "pid": stage_pid,
+STAGE_FUNCS = {"identify": stage_identify, "nugap": stage_nugap, "shape": stage_shape, "pid": stage_pid,
                "hinf": stage_hinf, "verify": stage_verify}
 
 
-def run_stage(name: str, spec_path, out=None, seed=None, quiet=False) -> dict:
+def run_stage(name: str, spec_path, out=None, seed=None, quiet=False, plots=None) -> dict:
     ctx = open_context(spec_path, out, seed, quiet)
+    ctx.plots = plots
     return _with_progress(ctx, lambda: STAGE_FUNCS[name](ctx))
 
 
@@ -279,6 +355,7 @@ def _with_progress(ctx: Context, fn):
 def run_design(spec_path, out=None, seed=None, quiet=False, plots=None) -> tuple[dict, int]:
     """Run every stage in order; returns (results document, exit code)."""
     ctx = open_context(spec_path, out, seed, quiet)
+    ctx.plots = plots
     ctx.out.mkdir(parents=True, exist_ok=True)
     final = ctx.out / "results.json"
     if final.exists():
@@ -287,6 +364,8 @@ def run_design(spec_path, out=None, seed=None, quiet=False, plots=None) -> tuple
     docs = {}
 
     def all_stages():
+        if s.identify is not None:
+            docs["identify"] = stage_identify(ctx)
         docs["nugap"] = stage_nugap(ctx)
         if s.shaping is not None:
             docs["shape"] = stage_shape(ctx)
@@ -296,9 +375,8 @@ def run_design(spec_path, out=None, seed=None, quiet=False, plots=None) -> tuple
         docs["verify"] = stage_verify(ctx)
 
     _with_progress(ctx, all_stages)
-    files = [ctx.out / ARTIFACT[k] for k in docs] + write_tables(ctx, docs)
-    do_plots = s.output.plots if plots is None else plots
-    if do_plots:
+    files = [ctx.out / ARTIFACT[k] for k in docs] + ctx.extra_files + write_tables(ctx, docs)
+    if ctx.do_plots:
         from piezoctl.plots import write_plots
 
         files += write_plots(ctx, docs)
@@ -315,6 +393,11 @@ def combine(ctx: Context, docs: dict) -> dict:
     pid = docs["pid"]
     ver = docs["verify"]
     res = {"name": s.name or ctx.path.stem, **ctx.provenance,
+           "identify": ({"box": docs["identify"]["box"],
+                         "experiments": {e["name"]: {k: v["value"] for k, v in
+                                                     e["params"].items()}
+                                         for e in docs["identify"]["experiments"]}}
+                        if "identify" in docs else None),
            "nugap": {"worst_nugap": docs["nugap"]["worst_nugap"],
                      "theta": docs["nugap"]["theta"], "reference": "central plant",
                      "certified": False}}

@@ -93,3 +93,25 @@ def write_plots(ctx, docs: dict) -> list[Path]:
     files += _save(fig, out, "hka_convergence")
     plt.close(fig)
     return files
+
+
+def plot_identify(out: Path, res) -> list[Path]:
+    """Measured against simulated output and the residual, one figure per experiment."""
+    plt = _plt()
+    files = []
+    for f in res.experiments:
+        e = f.experiment
+        fig, axes = plt.subplots(2, 1, figsize=(8, 5), sharex=True,
+                                 gridspec_kw={"height_ratios": [3, 1]})
+        axes[0].plot(e.t, e.y, lw=0.8, label="measured")
+        axes[0].plot(e.t, f.y_hat, lw=0.8, label=f"model (fit {f.fit_percent:.2f} %)")
+        axes[0].legend()
+        axes[0].set_title(f"{f.name}: {f.model}", fontsize=8)
+        axes[1].plot(e.t, e.y - f.y_hat, lw=0.6, color="k")
+        axes[1].set_ylabel("residual")
+        axes[1].set_xlabel("time [s]")
+        for ax in axes:
+            ax.grid(alpha=0.3)
+        files += _save(fig, out, f"identify_{f.name}")
+        plt.close(fig)
+    return files

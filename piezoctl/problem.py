@@ -33,7 +33,7 @@ class Problem:
         return self.shaping_family.member([params[n] for n in self.shaping_box.names])
 
 
-def _box_from_identified(path: str, base: Path | None) -> dict[str, tuple[float, float]]:
+def _box_from_identified(path: str | Path, base: Path | None) -> dict[str, tuple[float, float]]:
     p = Path(path)
     if not p.is_absolute() and base is not None:
         p = base / p
@@ -47,10 +47,26 @@ def _box_from_identified(path: str, base: Path | None) -> dict[str, tuple[float,
         raise SpecError(f"plant.identified: {p} has no valid 'box' ({exc})") from None
 
 
-def build_problem(spec: Spec, base_dir: Path | None = None) -> Problem:
+def build_problem(spec: Spec, base_dir: Path | None = None,
+                  identify_artifact: Path | None = None) -> Problem:
+    """Numerical objects of ``spec``; ``identify_artifact`` is this run's identify.json (used
+    when ``plant.identified: identify``)."""
     bounds = dict(spec.plant.parameters or {})
-    if spec.plant.identified:
+    if spec.plant.identified == "identify":
+        if identify_artifact is None or not Path(identify_artifact).is_file():
+            raise SpecError("plant.identified: identify: run `piezoctl identify SPEC` first (or "
+                            "`piezoctl design`)")
+        bounds = _box_from_identified(identify_artifact, None)
+    elif spec.plant.identified:
         bounds = _box_from_identified(spec.plant.identified, base_dir)
+    from piezoctl.expr import Expression
+
+    used = Expression(spec.plant.family).params
+    missing = [n for n in used if n not in bounds]
+    if missing:
+        raise SpecError(f"plant.family uses {', '.join(missing)}, which the parameter box "
+                        f"does not give (box: {', '.join(bounds) or 'empty'})")
+    bounds = {n: bounds[n] for n in used}
     box = Box.from_dict(bounds)
     family = Family(spec.plant.family, names=box.names)
     if spec.plant.central:

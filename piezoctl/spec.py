@@ -85,6 +85,50 @@ class HKASettings(_Model):
         return self
 
 
+class ExperimentSpec(_Model):
+    """One measured experiment (CSV or TSV) for the identify stage."""
+
+    file: str = Field(..., description="path, relative to the spec file")
+    time_col: Optional[Union[int, str]] = Field(None, description="name or 0-based index; "
+                                                "none: give sample_rate")
+    input_col: Union[int, str] = Field(0, description="input u (name or 0-based index)")
+    output_col: Union[int, str] = Field(1, description="output y (name or 0-based index)")
+    header: Optional[bool] = Field(None, description="true/false; default: detect")
+    sample_rate: Optional[float] = Field(None, gt=0, description="Hz, when there is no time "
+                                                                   "column")
+    delimiter: Optional[str] = Field(None, description="default: detect (tab, comma, "
+                                                       "semicolon, whitespace)")
+    u_offset: Union[float, str] = Field("first", description="first | mean | none | mean:N | "
+                                                             "a value (operating point)")
+    y_offset: Union[float, str] = Field("first", description="as u_offset")
+    t_start: Optional[float] = Field(None, description="use samples from this time (s)")
+    t_stop: Optional[float] = Field(None, description="use samples up to this time (s)")
+    units: dict[str, str] = Field({}, description="recorded units, e.g. {u: V, y: um}")
+    name: Optional[str] = None
+
+
+class StructureSpec(_Model):
+    """Model structure num(s) e^{-t0 s}/den(s); default (b1 s + b0) e^{-t0 s}/(s^2 + a1 s + a0)."""
+
+    num_order: int = Field(1, ge=0)
+    den_order: int = Field(2, ge=1)
+    zeros: list[float] = Field([], description="fixed zeros as factors (s + z), e.g. [39850]")
+    fixed: dict[str, float] = Field({}, description="parameters held at a value, e.g. {t0: 2e-4}")
+    delay: bool = Field(True, description="estimate the delay t0")
+    offset: bool = Field(True, description="estimate a constant output offset y0")
+
+
+class IdentifySpec(_Model):
+    """Section 3.1: output-error fits of the experiments and the parameter box across them."""
+
+    experiments: list[ExperimentSpec] = Field(..., min_length=1)
+    structure: StructureSpec = StructureSpec()
+    box_parameters: Optional[list[str]] = Field(None, description="parameters forming the box "
+                                                "(default: every estimated one but y0)")
+    margin_percent: float = Field(0.0, ge=0, description="widen the hull by this percentage")
+    t0_max: Optional[float] = Field(None, gt=0, description="upper bound of the delay, s")
+
+
 class PlantSpec(_Model):
     """The uncertain plant family, eq. (10): expression with named parameters and their box."""
 
@@ -94,7 +138,8 @@ class PlantSpec(_Model):
     central: Optional[dict[str, float]] = Field(
         None, description="central plant (default: the box centre); the H-inf design uses it")
     identified: Optional[str] = Field(
-        None, description="path to an identify.json whose parameter box replaces `parameters`")
+        None, description="`identify` (this spec's identify stage) or a path to an identify.json "
+                          "whose parameter box replaces `parameters`")
 
     _b = field_validator("parameters")(lambda v: _check_bounds(v) if v else v)
 
@@ -218,6 +263,7 @@ class Spec(_Model):
     name: Optional[str] = Field(None, description="name of the design (default: file stem)")
     seed: int = Field(0, description="seed of every random choice (HKA, random plants)")
     plant: PlantSpec
+    identify: Optional[IdentifySpec] = None
     nominal: NominalSpec
     shaping: Optional[ShapingSpec] = None
     worst_case: WorstCaseSpec = WorstCaseSpec()
@@ -289,7 +335,13 @@ def _check_expressions(spec: Spec, source: str):
         elif e.params:
             problems.append(f"  {key}: unexpected parameter(s) {', '.join(e.params)}")
 
-    check("plant.family", spec.plant.family, spec.plant.parameters)
+    if spec.plant.parameters is not None:
+        check("plant.family", spec.plant.family, spec.plant.parameters)
+    else:
+        check("plant.family", spec.plant.family)  # parameters come from identification
+        problems[:] = [p for p in problems if "unexpected parameter" not in p]
+    if spec.plant.identified == "identify" and spec.identify is None:
+        problems.append("  plant.identified: `identify` needs an `identify` section")
     check("nominal.expression", spec.nominal.expression)
     if spec.shaping:
         check("shaping.family", spec.shaping.family, spec.shaping.parameters)
