@@ -36,24 +36,19 @@ class FilterEvaluation:
 
 
 @dataclass(frozen=True)
-class ShapingResult:
-    """Result of :func:`design_shaping_filter`.
+class ShapingResult(FilterEvaluation):
+    """Result of :func:`design_shaping_filter`: the chosen filter's evaluation plus how the
+    optimization reached it.
 
     ``worst_nugap`` comes from the full worst-case search over the box for the chosen filter
-    (vertices + HKA, refined): a value found by search, not a certificate.
+    (vertices + HKA, refined): a value found by search, not a certificate. ``n_evaluations``
+    counts the nu-gap evaluations of the whole stage.
     """
 
-    params: dict
-    filter: str
-    worst_nugap: float
-    worst_theta: dict
-    peak_frequency: float
-    winding_ok: bool
-    inner_value: float
-    n_inner_plants: int
-    rounds: list
-    nfev: int
-    history: list = field(repr=False)
+    inner_value: float = 0.0
+    n_inner_plants: int = 0
+    rounds: list = field(default_factory=list)
+    history: list = field(default_factory=list, repr=False)
     compare: FilterEvaluation | None = None
     seed: int | None = None
     method: str = ("outer approximation: HKA over the filter box against an inner plant set, "
@@ -199,6 +194,6 @@ def design_shaping_filter(nominal: DelayTF, family: Family, box: Box, sfam: Fami
                               wc_settings, int(rng.integers(2 ** 31)))
     return ShapingResult(params=sbox.as_dict(x), filter=str(F), worst_nugap=wc.value,
                          worst_theta=wc.theta, peak_frequency=wc.peak_frequency,
-                         winding_ok=wc.winding_ok, inner_value=float(inner_value),
-                         n_inner_plants=int(M), rounds=rounds_info, nfev=int(nfev),
-                         history=history, compare=cmp, seed=seed)
+                         winding_ok=wc.winding_ok, n_evaluations=int(nfev),
+                         inner_value=float(inner_value), n_inner_plants=int(M),
+                         rounds=rounds_info, history=history, compare=cmp, seed=seed)
