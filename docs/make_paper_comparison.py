@@ -105,6 +105,8 @@ def main():
         f"| max nu-gap in G (problem 7, around the central plant) | < 0.3 | "
         f"{f(ng['worst_nugap'], 6)} at k={f(ng['theta']['k'])}, a0={f(ng['theta']['a0'])}, "
         f"a1={f(ng['theta']['a1'])} | - |",
+        f"| worst nu-gap between the nominal (11) and G, no filter | - | "
+        f"{f(ng['nominal_unshaped']['worst_nugap'], 6)} | - |",
         f"| shaping filter (kappa, alpha0, alpha1) | 444.67, 2.026e7, 64.8 | "
         f"{f(sh['params']['kappa'], 6)}, {f(sh['params']['alpha0'], 7)}, "
         f"{f(sh['params']['alpha1'], 5)} | (444.67, 2.026e7, 64.8) |",

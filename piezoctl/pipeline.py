@@ -190,9 +190,14 @@ def stage_nugap(ctx: Context) -> dict:
     central = worst_case_nugap(p.central_plant(), p.family, p.box, seed=seed, **kw)
     doc = {"reference": "central plant", "central": p.box.as_dict(p.central),
            **central.to_dict(), "history": central.history}
+    nom = worst_case_nugap(p.nominal, p.family, p.box, seed=seed, **kw)
     if p.nominal_is_member:
-        nom = worst_case_nugap(p.nominal, p.family, p.box, seed=seed, **kw)
         doc["nominal"] = {"reference": "nominal (a family member)", **nom.to_dict()}
+    else:
+        doc["nominal_unshaped"] = {"reference": "nominal, without the shaping filter",
+                                   **nom.to_dict()}
+        ctx.log(f"[bold]nugap[/]: around the nominal without a filter {nom.value:.6f} "
+                f"(what the shaping filter has to reduce)")
     ctx.log(f"[bold]nugap[/]: worst-case nu-gap around the central plant "
             f"{central.value:.6f} at {central.theta} (search, not a certificate)")
     write_artifact(ctx, "nugap", doc)
@@ -298,14 +303,25 @@ def stage_verify(ctx: Context) -> dict:
             F_cmp = p.filter(dict(s.shaping.compare))
     results = {}
     kp = pid_doc["params"]
+    n_designs = 1 + bool(s.pid.compare) + (1 + bool(s.hinf.compare)) * bool(s.hinf.enabled)
+    cb = _progress_cb(ctx, "verify: step responses")
+    done = [0]
+
+    def tick():
+        done[0] += 1
+        if cb is not None:
+            cb(done[0], n_designs)
+
     results["pid"] = verify_design("pid", p, pid_tf(kp["kp"], kp["ki"], kp["kd"], kp["tau"]),
                                    F=F, nominal=p.nominal, **common)
+    tick()
     if s.pid.compare:
         c = s.pid.compare
         results["pid_compare"] = verify_design("pid_compare", p,
                                                pid_tf(c["kp"], c["ki"], c["kd"], c["tau"]),
                                                F=F_cmp if F_cmp is not None else F,
                                                nominal=p.nominal, **common)
+        tick()
     if s.hinf.enabled:
         hd = read_artifact(ctx, "hinf")
         ss = hd["state_space"]
@@ -313,10 +329,12 @@ def stage_verify(ctx: Context) -> dict:
                        np.array(ss["D"]))
         results["hinf"] = verify_design("hinf", p, K, F=None, nominal=p.central_plant(),
                                         **common)
+        tick()
         if s.hinf.compare:
             results["hinf_compare"] = verify_design("hinf_compare", p,
                                                     DelayTF.parse(s.hinf.compare), F=None,
                                                     nominal=p.central_plant(), **common)
+            tick()
     doc = {k: v.to_dict() for k, v in results.items()}
     doc["settling_band"] = s.performance.settling_band
     for k, v in results.items():
