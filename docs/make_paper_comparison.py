@@ -112,7 +112,7 @@ def main():
         f"{f(sh['params']['alpha1'], 5)} | (444.67, 2.026e7, 64.8) |",
         f"| worst nu-gap of the shaped family G F | < 0.37 | {f(sh['worst_nugap'], 6)} | "
         f"{f(cmpF['worst_nugap'], 6)} (NCF/AB13DD check: {f(d_paper_ncf, 6)}) |",
-        f"| margin bound used in problem (9) | 0.4 | 0.4 (spec) | - |",
+        "| margin bound used in problem (9) | 0.4 | 0.4 (spec) | - |",
         f"| PID (Kp, Ki, Kd, tau) | 3.82, 4905, ~0, - | {f(pd['params']['kp'], 5)}, "
         f"{f(pd['params']['ki'], 5)}, {f(pd['params']['kd'], 3)}, {f(pd['params']['tau'], 3)} "
         f"(least violating: problem (9) is infeasible) | 3.82, 4905, 0 |",

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 
@@ -258,10 +257,6 @@ class Expression:
 
     def __repr__(self) -> str:
         return f"Expression({self.text!r})"
-
-    @cached_property
-    def is_constant_structure(self) -> bool:
-        return not self.params
 
     def evaluate(self, values: dict[str, np.ndarray] | None = None) -> RationalBatch:
         """Evaluate for a batch of parameter values (each an array of shape (B,) or a scalar)."""

@@ -21,12 +21,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import expm
 from scipy.optimize import least_squares
 from scipy.signal import lfilter, ss2tf
 
 from piezoctl.data import Experiment
 from piezoctl.errors import InputError
+from piezoctl.simulate import companion, foh_discretize
 
 REL_SE_DETERMINED = 0.10
 
@@ -114,34 +114,11 @@ class Structure:
 
 
 # --- exact simulation for piecewise-linear inputs with a continuous delay -----------------------
-def _companion(num, den):
-    n = len(den) - 1
-    num = np.concatenate([np.zeros(n + 1 - len(num)), num])
-    D = num[0]
-    b = num[1:] - D * den[1:]
-    A = np.zeros((n, n))
-    A[0, :] = -den[1:]
-    if n > 1:
-        A[1:, :-1] = np.eye(n - 1)
-    B = np.zeros((n, 1))
-    B[0, 0] = 1.0
-    return A, B, b.reshape(1, n), D
-
-
-def _foh(A, B, h):
-    n = A.shape[0]
-    M = np.zeros((n + 2, n + 2))
-    M[:n, :n] = A * h
-    M[:n, n:n + 1] = B * h
-    M[n, n + 1] = 1.0
-    E = expm(M)
-    return E[:n, :n], E[:n, n:n + 1], E[:n, n + 1:n + 2]
-
-
 def discrete_filter(num, den, t0: float, dt: float) -> tuple[np.ndarray, np.ndarray, int]:
     """(b, a, m) such that y = lfilter(b, a, u shifted by m samples) is the exact response of
     num/den e^{-t0 s} to the input that is linear between samples."""
-    A, B, C, D = _companion(np.asarray(num, float), np.asarray(den, float))
+    A, B, C, D = companion(np.asarray(num, float), np.asarray(den, float))
+    D = float(D[0, 0])
     n = A.shape[0]
     steps = t0 / dt
     m = int(np.floor(steps + 1e-12))
@@ -149,11 +126,11 @@ def discrete_filter(num, den, t0: float, dt: float) -> tuple[np.ndarray, np.ndar
     if f < 1e-12:
         f = 0.0
     if f == 0.0:
-        Phi, G0, G1 = _foh(A, B, dt)
+        Phi, G0, G1 = foh_discretize(A, B, dt)
         P, Q, R = G1, G0 - G1, np.zeros_like(G0)
     else:
-        Pa, G0a, G1a = _foh(A, B, f * dt)
-        Pb, G0b, G1b = _foh(A, B, (1 - f) * dt)
+        Pa, G0a, G1a = foh_discretize(A, B, f * dt)
+        Pb, G0b, G1b = foh_discretize(A, B, (1 - f) * dt)
         Phi = Pb @ Pa
         P = G1b * (1 - f)
         Q = Pb @ ((G0a - G1a) * (1 - f) + G1a) + (G0b - G1b) + G1b * f
@@ -391,7 +368,7 @@ def fit_experiment(exp: Experiment, st: Structure | None = None, *, t0_max: floa
         scale[[i for i, n in enumerate(names) if n == "t0"]] = dt
         scale[[i for i, n in enumerate(names) if n == "y0"]] = max(np.std(exp.y), 1e-12)
         try:
-            r = least_squares(lambda z: resid(z * scale), x0 / scale, method="trf",
+            r = least_squares(lambda z, sc=scale: resid(z * sc), x0 / scale, method="trf",
                               bounds=(lo / scale, hi / scale), x_scale=1.0,
                               xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400)
         except ValueError:

@@ -285,7 +285,3 @@ def sensitivity_weight_infeasibility(G, W) -> str | None:
                 f"constraint attainable.")
     return None
 
-
-def check_positive(name: str, value: float):
-    if not value > 0:
-        raise InputError(f"{name} must be > 0, got {value}")

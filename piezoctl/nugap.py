@@ -28,7 +28,7 @@ from piezoctl.errors import InputError
 from piezoctl.expr import RationalBatch, poly_add, poly_mul
 from piezoctl.family import Box, Family, batch_pairs
 from piezoctl.hka import hka
-from piezoctl.grids import band_grid, dedupe, refine_max, root_features, seeded_grid
+from piezoctl.grids import band_grid, dedupe, refine_max, seeded_grid
 from piezoctl.roots import batch_roots, mirror, rhp_count
 from piezoctl.system import DelayTF, as_system
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from piezoctl.errors import InputError
 from piezoctl.output import (EXIT_OK, EXIT_SPEC_NOT_MET, atomic_write_csv, atomic_write_json,
-                             jsonable, package_versions, text_hash)
+                             package_versions, text_hash)
 from piezoctl.problem import Problem, build_problem
 from piezoctl.spec import Spec, load_spec
 
@@ -136,7 +136,7 @@ def stage_identify(ctx: Context) -> dict:
     if s.identify is None:
         raise InputError(f"{ctx.path}: the spec has no `identify` section")
     exps = []
-    for i, e in enumerate(s.identify.experiments):
+    for e in s.identify.experiments:
         f = Path(e.file)
         if not f.is_absolute():
             f = ctx.path.parent / f
@@ -490,6 +490,3 @@ def write_tables(ctx: Context, docs: dict) -> list[Path]:
             files.append(atomic_write_csv(out / f"hka_{stage}.csv", hdr, cols))
     return files
 
-
-def stage_output(doc: dict) -> dict:
-    return jsonable(doc)

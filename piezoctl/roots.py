@@ -52,7 +52,6 @@ def routh_rhp(c: np.ndarray, pivot_tol: float = 1e-8) -> tuple[np.ndarray, np.nd
     r1[:, :len(c[0, 1::2])] = c[:, 1::2]
     first = [r0[:, 0], r1[:, 0]]
     regular = np.abs(r0[:, 0]) > 0
-    scale = np.max(np.abs(c), axis=1)
     for _ in range(n - 1):
         piv = r1[:, 0]
         rs = np.maximum(np.max(np.abs(r1), axis=1), 1e-300)

@@ -151,7 +151,7 @@ def design_shaping_filter(nominal: DelayTF, family: Family, box: Box, sfam: Fami
         plants = family.batch(inner)
         M = len(inner)
 
-        def per_plant(X):
+        def per_plant(X, plants=plants, M=M):
             vals = nugap_batch(nominal, shaped_batch(plants, sfam.batch(X)), grid).values
             return vals.reshape(len(X), M)
 

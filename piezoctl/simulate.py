@@ -53,7 +53,7 @@ def cubic_discretize(A, Bv, h: float):
     return E[:n, :n], np.column_stack([g0, g1, g2, g3])
 
 
-def _companion(num: np.ndarray, den: np.ndarray):
+def companion(num: np.ndarray, den: np.ndarray):
     """Observable canonical realization of num/den (den monic, proper)."""
     lead = float(den[0])
     den = np.asarray(den, float) / lead
@@ -98,7 +98,7 @@ def simulate_step(plant_nums: list, plant_dens: list, delays, controller, t_fina
                       np.asarray(controller.C, float), np.asarray(controller.D, float))
     nk = Ak.shape[0]
     dc = float(Dk[0, 0]) if Dk.size else 0.0
-    mats = [_companion(n, d) for n, d in zip(plant_nums, plant_dens)]
+    mats = [companion(n, d) for n, d in zip(plant_nums, plant_dens)]
     npx = mats[0][0].shape[0]
     nx = npx + nk
     # The loop as one LTI system with state X = [x_plant; x_controller], constant input r and

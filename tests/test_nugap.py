@@ -3,7 +3,6 @@
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 from piezoctl.family import Box, Family
 from piezoctl.nugap import chordal, nugap, nugap_batch, family_grid, worst_case_nugap

@@ -1,7 +1,6 @@
 """End to end: `piezoctl design`, stage-by-stage runs, artifacts, exit codes, reproducibility."""
 
 import json
-import shutil
 import subprocess
 import sys
 from pathlib import Path
