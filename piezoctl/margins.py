@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import brentq
 
-from piezoctl.errors import InputError, UnsupportedError
+from piezoctl.errors import UnsupportedError
 from piezoctl.grids import refine_max, refine_min, seeded_grid
 from piezoctl.roots import batch_roots, mirror
 from piezoctl.system import DelayTF, as_system
