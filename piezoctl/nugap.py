@@ -273,6 +273,9 @@ def _nugap_ncf(G1: DelayTF, G2: DelayTF) -> NugapResult:
     m2 = spectral_factor(R2.num, R2.den)
     num = np.polysub(np.polymul(R1.num, R2.den), np.polymul(R2.num, R1.den))
     den = np.polymul(m1, m2)
+    # leading terms that cancel to rounding level (equal high-frequency gains) are zeros
+    while len(num) > 1 and abs(num[0]) <= 1e-13 * np.max(np.abs(num)):
+        num = num[1:]
     if np.all(num == 0):
         sup, wpk = 0.0, 0.0
     else:
