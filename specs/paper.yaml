@@ -21,7 +21,8 @@ shaping:                     # eq. (12) and problem (13)
     alpha0: [2.01e7, 2.15e7]
     alpha1: [50, 65]
   compare: {kappa: 444.67, alpha0: 2.026e7, alpha1: 64.8}   # the paper's printed filter
-  hka: {n_samples: 50, n_best: 3, alpha: 0.3, max_iter: 60}
+  hka: {n_samples: 50, n_best: 3, alpha: 0.3, max_iter: 40}   # our budget (the paper gives
+                             # HKA settings for the PID only); an SLSQP polish settles the end
 
 weight:
   W1: "(s+628)/(s+0.628)"    # Section 3.2
