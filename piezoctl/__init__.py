@@ -16,6 +16,16 @@ _EXPORTS = {
     "weighted_sensitivity_norm": "piezoctl.margins",
     "spectral_abscissa_pade": "piezoctl.margins",
     "hka": "piezoctl.hka", "HKAResult": "piezoctl.hka",
+    "design_shaping_filter": "piezoctl.shaping", "ShapingResult": "piezoctl.shaping",
+    "design_pid": "piezoctl.pid", "evaluate_pid": "piezoctl.pid", "pid_tf": "piezoctl.pid",
+    "PIDResult": "piezoctl.pid",
+    "design_hinf": "piezoctl.hinf", "HinfResult": "piezoctl.hinf",
+    "verify_design": "piezoctl.verify", "simulate_step": "piezoctl.simulate",
+    "step_metrics": "piezoctl.simulate",
+    "identify": "piezoctl.identify", "fit_experiment": "piezoctl.identify",
+    "Structure": "piezoctl.identify", "load_experiment": "piezoctl.data",
+    "load_spec": "piezoctl.spec", "build_problem": "piezoctl.problem",
+    "run_design": "piezoctl.pipeline",
 }
 
 __all__ = sorted(_EXPORTS)
