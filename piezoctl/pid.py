@@ -180,7 +180,8 @@ def design_pid(G: DelayTF, W1: DelayTF, bounds: dict, margin_bound: float, *,
     """
     lb = np.array([bounds[n][0] for n in NAMES], float)
     ub = np.array([bounds[n][1] for n in NAMES], float)
-    logs = [bool((log_scale or {}).get(n, False)) for n in NAMES]
+    log_scale = {"tau": True} if log_scale is None else log_scale  # tau spans decades
+    logs = [bool(log_scale.get(n, False)) for n in NAMES]
     batch = _Batch(G, W1, margin_bound, pade_order, stability_pade_order)
     res = hka(batch, np.column_stack([lb, ub]), n_samples=n_samples, n_best=n_best,
               alpha=alpha, max_iter=max_iter, tol=tol, seed=seed, log_scale=logs,

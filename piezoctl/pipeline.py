@@ -276,8 +276,13 @@ def stage_hinf(ctx: Context) -> dict:
                           "C": np.asarray(K.C).tolist(), "D": np.asarray(K.D).tolist()}
     if s.hinf.compare:
         doc["compare"] = {"controller": s.hinf.compare}
+    def roots(rs):
+        return ", ".join(f"{z.real:.5g}" + (f"±{abs(z.imag):.5g}j" if z.imag else "")
+                         for z in rs if z.imag >= 0)
+
     ctx.log(f"[bold]hinf[/]: gamma = {r.gamma:.6f} (gamma_opt {r.gamma_opt:.6f}), order "
-            f"{r.order}; {r.note}")
+            f"{r.order}; poles {roots(r.poles)}; zeros {roots(r.zeros)}; gain {r.gain:.6g}; "
+            f"{r.note}")
     write_artifact(ctx, "hinf", doc)
     return doc
 
