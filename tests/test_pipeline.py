@@ -92,3 +92,20 @@ def test_bad_spec_exit_2_one_message(tmp_path):
     p = run("design", bad)
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert "plant.family: bounds given for zz" in p.stderr
+
+
+def test_interrupted_design_leaves_no_complete_looking_result(tmp_path, monkeypatch):
+    from piezoctl import pipeline
+
+    (tmp_path / "results.json").write_text('{"meets_spec": true}')  # an old, complete result
+
+    def interrupted(ctx):
+        raise KeyboardInterrupt
+
+    monkeypatch.setitem(pipeline.STAGE_FUNCS, "pid", interrupted)
+    monkeypatch.setattr(pipeline, "stage_pid", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        pipeline.run_design("specs/member.yaml", out=tmp_path, quiet=True, plots=False)
+    assert not (tmp_path / "results.json").exists()
+    assert (tmp_path / "nugap.json").is_file()  # the stages that finished are kept
+    assert not [f for f in tmp_path.iterdir() if f.name.startswith(".")]
