@@ -158,7 +158,9 @@ def margin(G: str = typer.Argument(..., help="Plant expression."),
     else:
         rows = [("G", str(Gs)), ("K", str(Ks)),
                 ("closed loop", "stable" if r.stable else
-                 f"UNSTABLE ({r.stability.n_rhp} RHP poles)"),
+                 ("MARGINAL (closed-loop poles on the imaginary axis)"
+                  if r.stability.detail.get("marginal") and r.stability.n_rhp == 0 else
+                  f"UNSTABLE ({r.stability.n_rhp} right-half-plane poles)")),
                 ("b(G,K)", _fmt(r.b)), ("at [rad/s]", _fmt(r.frequency)),
                 ("stability test", r.stability.method)]
         if weight is not None:

@@ -114,9 +114,13 @@ def loop_stability(G, K) -> LoopStability:
     if L.delay == 0:
         char = np.polyadd(L.den, L.num)
         r = np.roots(char) if len(char) > 1 else np.zeros(0)
-        n_rhp = int(np.sum(r.real >= -1e-12 * np.maximum(1, np.abs(r))))
-        return LoopStability(n_rhp == 0, n_rhp, (), "roots of the closed-loop characteristic "
-                             "polynomial", {"closed_loop_poles": r.tolist()})
+        tol = 1e-12 * np.maximum(1, np.abs(r))
+        n_rhp = int(np.sum(r.real > tol))
+        n_axis = int(np.sum(np.abs(r.real) <= tol))
+        return LoopStability(n_rhp == 0 and n_axis == 0, n_rhp, (),
+                             "roots of the closed-loop characteristic polynomial",
+                             {"closed_loop_poles": r.tolist(), "marginal": n_axis > 0,
+                              "poles_on_imaginary_axis": n_axis})
     R = L.rational()
     poles, zeros = R.poles(), R.zeros()
     l0 = _count_zero(R.den) - _count_zero(R.num)
@@ -189,6 +193,7 @@ class MarginResult:
     def to_dict(self) -> dict:
         return {"b": self.b, "stable": self.stable, "frequency": self.frequency,
                 "closed_loop_rhp_poles": self.stability.n_rhp,
+                "marginal": bool(self.stability.detail.get("marginal", False)),
                 "stability_method": self.stability.method,
                 "gain_crossovers": list(self.stability.crossovers)}
 
