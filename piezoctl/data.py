@@ -174,6 +174,9 @@ def load_experiment(path: str | Path, *, time_col=None, input_col=0, output_col=
     if np.ptp(u) == 0:
         raise DataError(f"{src}: the input (column {cols['input']}) is constant: it excites "
                         f"nothing")
+    if np.ptp(y) == 0:
+        raise DataError(f"{src}: the output (column {cols['output']}) is constant: there is no "
+                        f"response to fit")
     uo = _offset(u, u_offset, src, "u_offset")
     yo = _offset(y, y_offset, src, "y_offset")
     t = t - t[0]

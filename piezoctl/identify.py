@@ -212,7 +212,8 @@ class ExperimentFit:
                 "static_delay": self.static_delay,
                 "dynamics_determined": self.dynamics_determined,
                 "excitation_bandwidth": self.excitation_bandwidth, "model": self.model,
-                "notes": self.notes, "offsets": self.offsets}
+                "notes": self.notes, "offsets": self.offsets,
+                "units": dict(self.experiment.units) if self.experiment is not None else {}}
 
 
 def excitation_bandwidth(u: np.ndarray, dt: float, fraction: float = 0.999) -> float:
@@ -381,7 +382,8 @@ def fit_experiment(exp: Experiment, st: Structure | None = None, *, t0_max: floa
     theta = r.x * scale
     N, p = len(exp.y), len(theta)
     s2 = 2 * r.cost / max(N - p, 1)
-    cov = s2 * _inv_normal(r.jac)  # in the scaled coordinates (well conditioned) ...
+    inv = _inv_normal(r.jac)  # in the scaled coordinates (well conditioned) ...
+    cov = np.where(np.isinf(inv), np.inf, s2 * np.where(np.isinf(inv), 0.0, inv))
     cov = cov * np.outer(scale, scale)  # ... then back to the parameters' units
     se = np.sqrt(np.where(np.isfinite(np.diag(cov)), np.maximum(np.diag(cov), 0), np.inf))
     yhat = model(theta)

@@ -43,6 +43,8 @@ def test_tsv_without_header_and_sample_rate(tmp_path):
     (lambda t: t.replace("0.011,", "0.009,", 1), {}, ":13: time does not increase"),
     (lambda t: "\n".join(t.splitlines()[:20]), {}, "only 19 samples"),
     (lambda t: t.replace(",1.0,", ",0.0,"), {}, "input (column 1) is constant"),
+    (lambda t: "time,u,y\n" + "".join(f"{i},{i % 2},3\n" for i in range(60)), {},
+     "output (column 2) is constant"),
     (lambda t: t.replace("0.05,1.0,25.0\n", "0.05,1.0\n"), {}, ":52: missing column 2"),
 ])
 def test_bad_data_errors_name_file_and_line(tmp_path, mutate, kwargs, fragment):

@@ -107,3 +107,32 @@ def test_identify_spec_feeds_the_design_box(tmp_path):
     box = ctx.problem.box
     for i, n in enumerate(box.names):
         assert [box.lower[i], box.upper[i]] == doc["box"][n]
+
+
+@pytest.mark.parametrize("signal", ["prbs", "chirp"])
+def test_any_input_signal(signal):
+    # the output-error fit does not assume steps: PRBS and a 10 Hz - 3 kHz chirp (2 V)
+    fs, n = 20000.0, 4000
+    t = np.arange(n) / fs
+    rng = np.random.default_rng(4)
+    if signal == "prbs":
+        u = 2.0 * np.repeat(rng.choice([-1.0, 1.0], n // 8), 8)
+    else:
+        u = 2.0 * np.sin(2 * np.pi * (10 * t + (3000 - 10) / (2 * t[-1]) * t ** 2))
+    u[:10] = 0.0
+    e = linear_experiment(noise=0.01, seed=2, u=u)
+    f = fit_experiment(e, EQ10)
+    for n_, v in TRUE.items():
+        assert abs(f.params[n_].value - v) < 4 * f.params[n_].se, n_
+    assert f.dynamics_determined
+
+
+def test_units_are_recorded(tmp_path):
+    p = tmp_path / "d.csv"
+    rows = "".join(f"{i / 20000},{0.0 if i < 20 else 1.0},{0.0 if i < 25 else 0.8}\n"
+                   for i in range(200))
+    p.write_text("time,u,y\n" + rows)
+    e = load_experiment(p, time_col="time", input_col="u", output_col="y",
+                        units={"u": "V", "y": "um"})
+    f = fit_experiment(e, EQ10)
+    assert f.to_dict()["units"] == {"u": "V", "y": "um"}
