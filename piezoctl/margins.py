@@ -100,16 +100,36 @@ def _count_zero(c: np.ndarray) -> int:
     return k
 
 
+def _unstable_cancellations(G: DelayTF, K: DelayTF, tol: float = 1e-7) -> list:
+    """Poles with Re >= 0 of G (resp. K) that coincide with zeros of K (resp. G): such a loop is
+    not internally stable, whatever the Nyquist count of G K says."""
+    out = []
+    for A, B in ((G, K), (K, G)):
+        zs = B.zeros()
+        for p in A.poles():
+            if p.real >= -tol * max(1.0, abs(p)) and zs.size and \
+                    np.min(np.abs(zs - p)) <= tol * max(1.0, abs(p)):
+                out.append(p)
+    return out
+
+
 def loop_stability(G, K) -> LoopStability:
     """Is the feedback loop [G, K] (negative feedback) internally stable?
 
     Exact for a rational G (roots of the characteristic polynomial) and for a G with input delay
-    (Nyquist count at the exact gain crossovers, see the module docstring). Requires
+    (Nyquist count at the exact gain crossovers, see the module docstring). G and K are taken as
+    transfer functions (minimal); an unstable or imaginary-axis pole of one cancelled by a zero of
+    the other makes the loop internally unstable. Requires
     |L(j inf)| < 1 when there is a delay: otherwise the loop is of neutral type with infinitely
     many right-half-plane roots and is reported unstable.
     """
-    G = as_system(G, "G")
-    K = as_system(K, "K")
+    G = as_system(G, "G").minreal(1e-9)
+    K = as_system(K, "K").minreal(1e-9)
+    hidden = _unstable_cancellations(G, K)
+    if hidden:
+        return LoopStability(False, len(hidden), (), "internal stability: an unstable or "
+                             "imaginary-axis pole of one of G, K is cancelled by a zero of the "
+                             "other", {"cancelled": [complex(z) for z in hidden]})
     L = (G * K).minreal(1e-9)
     if L.delay == 0:
         char = np.polyadd(L.den, L.num)

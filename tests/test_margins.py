@@ -36,6 +36,16 @@ def test_unstable_plant_with_delay_gain_window():
         assert loop_stability(G, DelayTF([k], [1])).stable is stable, k
 
 
+def test_unstable_cancellation_is_internally_unstable():
+    # K's zero at s = 1 cancels G's unstable pole: G K = 1/(s+1) looks fine, the loop is not
+    G = DelayTF.parse("1/(s-1)*exp(-0.01*s)")
+    K = DelayTF.parse("(s-1)/(s+2)")
+    st = loop_stability(G, K)
+    assert not st.stable and "internal" in st.method
+    # an integrator cancelled by a plant zero at s = 0 as well
+    assert not loop_stability(DelayTF.parse("s/(s+1)"), DelayTF.parse("1/s")).stable
+
+
 def test_neutral_loop_reported_unstable():
     # |L(j inf)| >= 1 with a delay: infinitely many RHP roots
     st = loop_stability(DelayTF.parse("exp(-0.01*s)"), DelayTF.parse("2"))
@@ -102,3 +112,32 @@ def test_structural_infeasibility_of_paper_weight():
                for kp in np.linspace(0.2, 5, 9) for ki in np.logspace(2, 4, 9))
     assert best > 1
     assert sensitivity_weight_infeasibility(G_NOM, "(0.5s+628)/(s+0.628)") is None
+
+
+from hypothesis import HealthCheck, assume, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from strategies import systems  # noqa: E402
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                  HealthCheck.filter_too_much])
+@given(systems(max_order=3, allow_unstable=True, zeta_min=0.02),
+       st.floats(0.01, 3.0), st.floats(0.05, 20.0), st.floats(0.0, 1.0), st.booleans())
+def test_exact_delay_stability_matches_pade10_on_random_loops(G, T_rel, kp, ki_rel, integral):
+    # independent: closed-loop poles of the Pade(10) model; cases where Pade(10) itself is not
+    # trustworthy (a gain crossover with w T > 8) or the loop is within 1e-6 of marginal are left
+    # out. T is scaled to the plant's fastest pole so delays matter.
+    G = G.minreal(1e-6)  # the tool works with transfer functions (no hidden modes)
+    wmax = max(np.abs(np.concatenate([G.poles(), G.zeros(), [1.0]])))
+    T = T_rel / wmax
+    Gd = DelayTF(G.num, G.den, T)
+    K = DelayTF([kp, kp * ki_rel * wmax], [1.0, 0.0]) if integral else DelayTF([kp], [1.0])
+    L = (Gd * K).rational()
+    assume(L.relative_degree >= 1 or abs(L.num[0]) < 0.99)
+    cross = gain_crossovers(L)
+    assume(all(c * T < 8 for c in cross))
+    sa = spectral_abscissa_pade(Gd, K, 10)
+    scale = max(1.0, wmax)
+    assume(abs(sa) > 1e-6 * scale)
+    assert loop_stability(Gd, K).stable == (sa < 0)
