@@ -20,7 +20,8 @@ import numpy as np
 from scipy.optimize import differential_evolution
 
 from piezoctl import pipeline
-from piezoctl.nugap import chordal, worst_case_nugap
+from piezoctl.nugap import chordal
+from piezoctl.worstcase import worst_case_nugap
 
 
 def stage_times(spec: str) -> dict:

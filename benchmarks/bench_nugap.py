@@ -17,7 +17,9 @@ import control
 import numpy as np
 
 from piezoctl.family import Box, Family
-from piezoctl.nugap import chordal, family_grid, nugap, nugap_batch
+from piezoctl.batch import nugap_batch
+from piezoctl.nugap import chordal, nugap
+from piezoctl.worstcase import family_grid
 
 FAMILY = "k*(s+39850)/(s^2+a1*s+a0)*exp(-0.0002*s)"
 BOX = Box(("k", "a0", "a1"), np.array([370, 2.01e7, 50.0]), np.array([450, 2.15e7, 65.0]))

@@ -11,7 +11,7 @@ _EXPORTS = {
     "DelayTF": "piezoctl.system", "as_system": "piezoctl.system",
     "Expression": "piezoctl.expr",
     "Family": "piezoctl.family", "Box": "piezoctl.family",
-    "nugap": "piezoctl.nugap", "worst_case_nugap": "piezoctl.nugap", "chordal": "piezoctl.nugap",
+    "nugap": "piezoctl.nugap", "worst_case_nugap": "piezoctl.worstcase", "chordal": "piezoctl.nugap",
     "stability_margin": "piezoctl.margins", "loop_stability": "piezoctl.margins",
     "weighted_sensitivity_norm": "piezoctl.margins",
     "spectral_abscissa_pade": "piezoctl.margins",

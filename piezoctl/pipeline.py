@@ -181,7 +181,7 @@ def write_identify_outputs(out: Path, res, plots: bool = True) -> list[Path]:
 def stage_nugap(ctx: Context) -> dict:
     """Worst-case nu-gap of the family around its central plant (problem 7), and around the
     nominal when the nominal is a family member."""
-    from piezoctl.nugap import worst_case_nugap
+    from piezoctl.worstcase import worst_case_nugap
 
     p, s = ctx.problem, ctx.spec
     h = s.worst_case.hka

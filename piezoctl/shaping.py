@@ -17,7 +17,8 @@ import numpy as np
 from piezoctl.expr import RationalBatch, poly_mul
 from piezoctl.family import Box, Family
 from piezoctl.hka import hka
-from piezoctl.nugap import WorstCaseNugap, family_grid, nugap_batch, worst_case_nugap
+from piezoctl.batch import nugap_batch
+from piezoctl.worstcase import WorstCaseNugap, family_grid, worst_case_nugap
 from piezoctl.system import DelayTF
 
 

@@ -5,7 +5,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 
 from piezoctl.family import Box, Family
-from piezoctl.nugap import chordal, nugap, nugap_batch, family_grid, worst_case_nugap
+from piezoctl.batch import nugap_batch
+from piezoctl.nugap import chordal, nugap
+from piezoctl.worstcase import family_grid, worst_case_nugap
 from piezoctl.system import DelayTF
 
 from strategies import systems

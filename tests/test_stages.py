@@ -6,7 +6,8 @@ import pytest
 
 from piezoctl.hinf import design_hinf
 from piezoctl.margins import stability_margin, weighted_sensitivity_norm
-from piezoctl.nugap import nugap, worst_case_nugap
+from piezoctl.nugap import nugap
+from piezoctl.worstcase import worst_case_nugap
 from piezoctl.pid import _Batch, design_pid, pid_tf
 from piezoctl.problem import build_problem
 from piezoctl.shaping import design_shaping_filter, shaped_batch
