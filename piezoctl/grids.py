@@ -34,6 +34,11 @@ def seeded_grid(roots, delay: float = 0.0, per_decade: int = 60, span: float = 3
     if delay > 0:
         mag = np.append(mag, 1.0 / delay)
         zeta = np.append(zeta, 1.0)
+    if mag.size:
+        # roots more than 12 decades below the fastest one act as roots at s = 0, which the
+        # homogeneous pairs handle exactly at w = 0 (a zero at 1e-309 must not stretch the grid)
+        keep = mag >= mag.max() * 1e-12
+        mag, zeta = mag[keep], zeta[keep]
     lo = (mag.min() if mag.size else 1.0) / 10 ** span if wmin is None else wmin
     hi = (mag.max() if mag.size else 1.0) * 10 ** span if wmax is None else wmax
     if delay > 0 and wmax is None:
