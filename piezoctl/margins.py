@@ -226,16 +226,16 @@ def pointwise_margin(G: DelayTF, K: DelayTF, w) -> np.ndarray:
                                                * (np.abs(nK) ** 2 + np.abs(dK) ** 2))
 
 
-def stability_margin(G, K) -> MarginResult:
+def stability_margin(G, K, stability: LoopStability | None = None) -> MarginResult:
     """Generalized stability margin b(G, K), eq. (6); 0 when [G, K] is unstable.
 
     Guarantee: K stabilizes every plant P with d_nu(G, P) < b(G, K) (Vinnicombe 2001, Thm 3.8).
-    Stability is decided by :func:`loop_stability` (exact with a delay); the infimum of the
-    pointwise margin is taken on a seeded grid and refined.
+    Stability is decided by :func:`loop_stability` (exact with a delay; pass ``stability`` when it
+    is already known); the infimum of the pointwise margin is taken on a seeded grid and refined.
     """
     G = as_system(G, "G")
     K = as_system(K, "K")
-    st = loop_stability(G, K)
+    st = loop_stability(G, K) if stability is None else stability
     w = _loop_grid(G, K)
     vals = pointwise_margin(G, K, w)
     bmin, wmin = refine_min(lambda x: pointwise_margin(G, K, x), w, vals, n_peaks=6)
@@ -258,10 +258,12 @@ class NormResult:
     stable: bool
 
 
-def weighted_sensitivity_norm(G, K, W) -> NormResult:
-    """||W S||_inf with S = 1/(1 + G K); ``inf`` when the loop is unstable (never an L-inf value)."""
+def weighted_sensitivity_norm(G, K, W, stability: LoopStability | None = None) -> NormResult:
+    """||W S||_inf with S = 1/(1 + G K); ``inf`` when the loop is unstable (never an L-inf value).
+
+    ``stability``: the :func:`loop_stability` result of [G, K] when it is already known."""
     G, K, W = as_system(G, "G"), as_system(K, "K"), as_system(W, "W")
-    st = loop_stability(G, K)
+    st = loop_stability(G, K) if stability is None else stability
     if not st.stable:
         return NormResult(np.inf, np.nan, False)
 

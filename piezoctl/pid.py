@@ -67,8 +67,8 @@ def evaluate_pid(G: DelayTF, W1: DelayTF, params: dict, margin_bound: float,
                  pade_order: int) -> PIDEvaluation:
     K = pid_tf(*(params[n] for n in NAMES))
     st = loop_stability(G, K)
-    m = stability_margin(G, K)
-    ws = weighted_sensitivity_norm(G, K, W1)
+    m = stability_margin(G, K, stability=st)
+    ws = weighted_sensitivity_norm(G, K, W1, stability=st)
     sa = spectral_abscissa_pade(G, K, pade_order)
     mh = bool(st.stable and m.b >= margin_bound)
     wh = bool(st.stable and ws.value <= 1.0)

@@ -190,7 +190,9 @@ def stage_nugap(ctx: Context) -> dict:
     central = worst_case_nugap(p.central_plant(), p.family, p.box, seed=seed, **kw)
     doc = {"reference": "central plant", "central": p.box.as_dict(p.central),
            **central.to_dict(), "history": central.history}
-    nom = worst_case_nugap(p.nominal, p.family, p.box, seed=seed, **kw)
+    same = p.nominal_is_member and np.array_equal(p.nominal.num, p.central_plant().num) and \
+        np.array_equal(p.nominal.den, p.central_plant().den)
+    nom = central if same else worst_case_nugap(p.nominal, p.family, p.box, seed=seed, **kw)
     if p.nominal_is_member:
         doc["nominal"] = {"reference": "nominal (a family member)", **nom.to_dict()}
     else:

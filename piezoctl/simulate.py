@@ -111,6 +111,12 @@ def simulate_step(plant_nums: list, plant_dens: list, delays, controller, t_fina
     Cy = np.zeros((Bn, nx))
     Cu = np.zeros((Bn, nx))
     Dp = np.empty(Bn)
+    steps = delays / dt
+    whole = np.abs(steps - np.rint(steps)) <= 1e-9 * np.maximum(1.0, steps)
+    steps = np.where(whole, np.rint(steps), steps)  # 2e-4/1e-6 = 200.00000000000003 -> 200
+    m = np.floor(steps).astype(int)
+    frac = steps - m
+    cubic = bool(delay_exact and np.all(frac == 0))  # which scheme: build only its matrices
     Afull = np.empty((Bn, nx, nx))
     Bvfull = np.empty((Bn, nx))
     Brfull = np.empty((Bn, nx))
@@ -127,10 +133,14 @@ def simulate_step(plant_nums: list, plant_dens: list, delays, controller, t_fina
             A[npx:, npx:] = Ak
             Bv[npx:] = -Bk * d
             Br[npx:] = Bk
-        P_, g0, g1 = foh_discretize(A, np.hstack([Bv, Br]), dt)
-        Phi[i], G0[i], G1[i], Gr[i] = P_, g0[:, 0], g1[:, 0], g0[:, 1] * r
-        Afull[i], Bvfull[i], Brfull[i] = A, Bv[:, 0], Br[:, 0] * r
-        Gc[i] = cubic_discretize(A, Bv, dt)[1]
+        if cubic:
+            Phi[i], Gc[i] = cubic_discretize(A, Bv, dt)
+            _, g0r, _ = foh_discretize(A, Br, dt)
+            Gr[i] = g0r[:, 0] * r
+            Afull[i], Bvfull[i], Brfull[i] = A, Bv[:, 0], Br[:, 0] * r
+        else:
+            P_, g0, g1 = foh_discretize(A, np.hstack([Bv, Br]), dt)
+            Phi[i], G0[i], G1[i], Gr[i] = P_, g0[:, 0], g1[:, 0], g0[:, 1] * r
         Cy[i, :npx] = Cp[0]
         Cu[i, :npx] = -dc * Cp[0]
         if nk:
@@ -140,11 +150,6 @@ def simulate_step(plant_nums: list, plant_dens: list, delays, controller, t_fina
     y = np.zeros((Bn, nt))
     u = np.zeros((Bn, nt))
     u[:, 0] = dc * r  # right limit u(0+): the reference step passes the feedthrough at once
-    steps = delays / dt
-    whole = np.abs(steps - np.rint(steps)) <= 1e-9 * np.maximum(1.0, steps)
-    steps = np.where(whole, np.rint(steps), steps)  # 2e-4/1e-6 = 200.00000000000003 -> 200
-    m = np.floor(steps).astype(int)
-    frac = steps - m
     rows = np.arange(Bn)
 
     def delayed(k: int, end: bool) -> np.ndarray:
@@ -163,7 +168,7 @@ def simulate_step(plant_nums: list, plant_dens: list, delays, controller, t_fina
         b = np.where(i0 - 1 >= 0, u[rows, np.clip(i0 - 1, 0, nt - 1)], 0.0)
         return (1 - frac) * a + frac * b
 
-    if delay_exact and np.all(frac == 0):
+    if cubic:
         return _run_cubic(Phi, Gc, Gr, Afull, Bvfull, Brfull, Cy, Cu, Dp, dc, r, m, nt, t, dt)
     v_prev = delayed(0, end=False)
     for k in range(nt - 1):
