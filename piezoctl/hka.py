@@ -197,3 +197,62 @@ def _result(x, fun, g, viol, nfev, nit, hist, hist_v, message) -> HKAResult:
                      feasible=bool(viol <= 0), violation=float(viol), nfev=int(nfev),
                      nit=int(nit), history=list(hist), history_violation=list(hist_v),
                      message=message, success=bool(viol <= 0))
+
+
+def compass_search(cost, bounds, x0, *, log_scale=None, step: float = 0.05,
+                   min_step: float = 1e-4, max_iter: int = 60) -> HKAResult:
+    """Local polish by compass (pattern) search with feasibility-first comparisons.
+
+    From ``x0``, the 2n points x +- step e_i (in the same scaled [0, 1] / log coordinates as
+    :func:`hka`) are evaluated in one batch; the best of them replaces x when it is better
+    (feasible beats infeasible, then cost), otherwise the step is halved, until ``min_step``.
+    Suited to the end of a constrained search whose optimum sits on a constraint boundary, where
+    a population method's samples beyond the boundary are all infeasible. Torczon's generalized
+    pattern search (SIAM J. Optim. 7(1), 1997) with the coordinate directions.
+    """
+    b = np.asarray(bounds, float)
+    lo, hi = b[:, 0], b[:, 1]
+    n = len(lo)
+    logs = np.zeros(n, bool) if log_scale is None else np.asarray(log_scale, bool)
+    llo = np.where(logs, np.log(np.where(logs, lo, 1.0)), lo)
+    lhi = np.where(logs, np.log(np.where(logs, hi, 1.0)), hi)
+    width = lhi - llo
+
+    def to_x(u):
+        z = llo + np.clip(u, 0, 1) * width
+        return np.where(logs, np.exp(np.where(logs, z, 0.0)), z)
+
+    x0 = np.asarray(x0, float)
+    z0 = np.where(logs, np.log(np.where(logs, np.maximum(x0, 1e-300), 1.0)), x0)
+    u = np.divide(z0 - llo, width, out=np.full(n, 0.5), where=width > 0)
+    u = np.clip(u, 0, 1)
+
+    def evaluate(U):
+        out = cost(to_x(U))
+        f, g = out if isinstance(out, tuple) else (out, np.zeros((len(U), 0)))
+        g = np.asarray(g, float).reshape(len(U), -1)
+        viol = np.sum(np.maximum(np.nan_to_num(g, nan=np.inf), 0.0), axis=1)
+        return np.asarray(f, float).reshape(len(U)), g, viol
+
+    f, g, v = evaluate(u[None])
+    bf, bg, bv = f[0], g[0], v[0]
+    nfev, nit = 1, 0
+    free = np.flatnonzero(width > 0)
+    hist, hist_v = [float(bf)], [float(bv)]
+    while step >= min_step and nit < max_iter:
+        nit += 1
+        D = np.zeros((2 * len(free), n))
+        D[np.arange(len(free)), free] = step
+        D[len(free) + np.arange(len(free)), free] = -step
+        U = np.clip(u + D, 0, 1)
+        f, g, v = evaluate(U)
+        nfev += len(U)
+        i = _rank(f, v)[0]
+        if _better(f[i], v[i], bf, bv) and not (f[i] == bf and v[i] == bv):
+            u, bf, bg, bv = U[i], f[i], g[i], v[i]
+        else:
+            step /= 2
+        hist.append(float(bf))
+        hist_v.append(float(bv))
+    return _result(to_x(u), bf, bg, bv, nfev, nit, hist, hist_v,
+                   f"compass search: step {step:.3g} after {nit} iterations")

@@ -110,12 +110,18 @@ class PIDResult:
         return d
 
 
-class _Batch:
-    """Vectorized evaluation of PID candidates against a fixed nominal plant."""
+class NominalLoops:
+    """Vectorized checks of PID candidates against the nominal plant G (delay exact on the grid).
 
-    def __init__(self, G: DelayTF, W1: DelayTF, margin_bound: float, pade_order: int,
-                 stability_pade_order: int):
-        self.G, self.W1, self.bound = G, W1, margin_bound
+    ``X`` (N, 4) -> b(G, K) (0 where the screen says unstable), ||W1 S||_inf, the stability
+    screen (Routh array of the Pade(``stability_pade_order``) model) and the characteristic
+    polynomial of the Pade(``pade_order``) model. The returned design of a stage is certified
+    with the exact functions of :mod:`piezoctl.margins`.
+    """
+
+    def __init__(self, G: DelayTF, W1: DelayTF, pade_order: int = 2,
+                 stability_pade_order: int = 10):
+        self.G, self.W1 = G, W1
         roots = np.concatenate([G.poles(), G.zeros(), W1.poles(), W1.zeros()])
         w = seeded_grid(roots, delay=G.delay, per_decade=100, span=3)
         # w -> 0 as a tiny positive frequency: with Ki = 0 the pair (num, den) of K is 0/0 at 0
@@ -130,22 +136,17 @@ class _Batch:
         self.screen = (Gs.num[None], Gs.den[None])
         self.model = (Gp.num[None], Gp.den[None])
         self.ginf = abs(G.pair_at_infinity()[0])
-        self.min_ws = np.inf
-        self.min_ws_x = None
 
-    def __call__(self, X: np.ndarray):
+    def char(self, X: np.ndarray, model) -> np.ndarray:
         num, den = _pid_polys(X)
-        n_s, d_s = self.screen
-        char_s = poly_add(poly_mul(np.repeat(d_s, len(X), 0), den),
-                          poly_mul(np.repeat(n_s, len(X), 0), num))
-        rhp, axis = rhp_count(char_s)
+        n_m, d_m = model
+        return poly_add(poly_mul(np.repeat(d_m, len(X), 0), den),
+                        poly_mul(np.repeat(n_m, len(X), 0), num))
+
+    def __call__(self, X: np.ndarray) -> dict:
+        num, den = _pid_polys(X)
+        rhp, axis = rhp_count(self.char(X, self.screen))
         stable = (rhp == 0) & (axis == 0)
-        n_m, d_m = self.model
-        char_m = poly_add(poly_mul(np.repeat(d_m, len(X), 0), den),
-                          poly_mul(np.repeat(n_m, len(X), 0), num))
-        r = batch_roots(char_m)
-        sa = (np.array([x.real.max() for x in r]) if isinstance(r, list)
-              else r.real.max(axis=1))
         s = 1j * self.w
         nK = poly_eval(num, s)
         dK = poly_eval(den, s)
@@ -155,7 +156,26 @@ class _Batch:
         b = np.minimum(pm.min(axis=1), (1 - self.ginf * kinf) /
                        np.sqrt((1 + self.ginf ** 2) * (1 + kinf ** 2)))
         ws = (self.W * np.abs(dK * self.dG) / np.abs(ret)).max(axis=1)
-        b = np.where(stable, b, 0.0)
+        return {"b": np.where(stable, b, 0.0), "ws": ws, "stable": stable}
+
+
+class _Batch:
+    """Cost of problem (9) for HKA: spectral abscissa of the Pade model; constraints
+    b >= bound and ||W1 S|| <= 1 (an unstable candidate gets a large finite violation)."""
+
+    def __init__(self, G: DelayTF, W1: DelayTF, margin_bound: float, pade_order: int,
+                 stability_pade_order: int):
+        self.loops = NominalLoops(G, W1, pade_order, stability_pade_order)
+        self.bound = margin_bound
+        self.min_ws = np.inf
+        self.min_ws_x = None
+
+    def __call__(self, X: np.ndarray):
+        ev = self.loops(X)
+        stable, b, ws = ev["stable"], ev["b"], ev["ws"]
+        r = batch_roots(self.loops.char(X, self.loops.model))
+        sa = (np.array([x.real.max() for x in r]) if isinstance(r, list)
+              else r.real.max(axis=1))
         g_margin = self.bound - b
         g_ws = np.where(stable, ws - 1.0, UNSTABLE_VIOLATION * (1 + np.maximum(sa, 0) /
                                                                 (1 + np.abs(sa))))
