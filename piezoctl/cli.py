@@ -245,10 +245,19 @@ def _summary(res: dict):
         if sh.get("compare"):
             rows.append(("  given filter's", _fmt(sh["compare"]["worst_nugap"])))
     p = res["pid"]
-    rows += [("PID", ", ".join(f"{k}={v:.6g}" for k, v in p["params"].items())),
+    rows += [(f"PID ({p['objective']})", ", ".join(f"{k}={v:.6g}" for k, v in
+                                                 p["params"].items())),
              ("b(G,K) / bound", f"{p['b']:.6g} / {p['margin_bound']:.6g}"),
-             ("||W1 S||_inf", _fmt(p["ws_norm"])),
-             ("problem (9) feasible", _fmt(p["feasible"]))]
+             ("||W1 S||_inf", _fmt(p["ws_norm"]))]
+    for k, c in (p.get("constraints") or {}).items():
+        rows.append((f"  {k}", f"{_fmt(c['value'])} (required {_fmt(c['required'])}): "
+                               f"{'holds' if c['holds'] else 'FAILS'}"))
+    rows.append(("PID constraints hold", _fmt(p["feasible"])))
+    if p.get("problem9"):
+        q = p["problem9"]
+        rows.append(("problem (9) as printed", ", ".join(f"{k}={v:.6g}" for k, v in
+                                                        q["params"].items())
+                     + f": {'feasible' if q['feasible'] else 'infeasible'}"))
     if res.get("hinf"):
         rows.append(("H-inf gamma / order", f"{res['hinf']['gamma']:.6g} / "
                                             f"{res['hinf']['order']}"))

@@ -15,7 +15,10 @@ part, driven by that cubic, is integrated exactly by one matrix exponential per 
 block form with the chain tau^j generators). With T a whole number of steps (the step is chosen so)
 the only derivative jump of y_p (at t = 0, from the controller's feedthrough of the reference
 step) falls on a grid point, so the scheme is fourth-order accurate; stiff controllers (a
-derivative filter with tau = 1e-6) are integrated exactly, not sampled. Without a delay the loop
+derivative filter with tau = 1e-6) are integrated exactly, not sampled. On [T, 2T] the delayed
+output replays the open-loop response of [0, T], which is integrated exactly with a copy of that
+state (no interpolation): the reference step's derivative kick, faster than any step, enters
+exactly, and only its echoes (attenuated by |L| at high frequency) meet the cubic. Without a delay the loop
 is one LTI system with constant input: exact at any step.
 
 Why by hand: python-control and scipy simulate rational systems only (a delay becomes a Pade
@@ -23,7 +26,7 @@ model, whose non-minimum-phase zeros add a fake undershoot, methods notes sectio
 per call; a time-domain design evaluates hundreds of loops per candidate batch. Every operation
 here is batched over the pairs (numpy ``matmul`` on stacks, :func:`piezoctl.linalg.expm_batch`);
 the only Python loop runs over time steps. Cross-checked against ``control.forced_response`` on
-high-order Pade models and against :func:`piezoctl.simulate.simulate_step` in the tests.
+high-order Pade models and against closed forms in the tests.
 """
 
 from __future__ import annotations
@@ -205,13 +208,36 @@ def simulate_loops(plant_num, plant_den, delays, ctrl_num, ctrl_den, t_final: fl
     H[m0, 1] = h * cybr * r
     u = np.zeros((nt, Bn))
     u[0] = Dc * r
+    # second delay interval [T, 2T]: v(t) = y_p(t - T) replays the open-loop response of the
+    # first interval, so it is integrated exactly with a copy of that state (no interpolation;
+    # a fast derivative spike at t = 0 is reproduced exactly, only its attenuated echoes after
+    # 2T go through the Hermite cubic)
+    S = np.zeros((Bn, 2 * nx + 1, 2 * nx + 1))
+    S[:, :nx, :nx] = A * h
+    S[:, :nx, nx:2 * nx] = Bv[:, :, None] * Cy[:, None, :] * h
+    S[:, :nx, 2 * nx] = Br * h
+    S[:, nx:2 * nx, nx:2 * nx] = A * h
+    S[:, nx:2 * nx, 2 * nx] = Br * h
+    E2 = expm_batch(S)
+    E11 = np.ascontiguousarray(E2[:, :nx, :nx].transpose(1, 2, 0))
+    E12 = np.ascontiguousarray(E2[:, :nx, nx:2 * nx].transpose(1, 2, 0))
+    e1 = np.ascontiguousarray(E2[:, :nx, 2 * nx].T) * r
+    Ot = np.ascontiguousarray(O.transpose(1, 2, 0))
+    X_first = np.zeros((m0 + 1, nx, Bn))      # the states of the first delay interval
     z = np.zeros((nx + 4, Bn))
     for k in range(nt - 1):
-        z[nx:] = H[k:k + 2].reshape(4, Bn)     # y_p at grid k - m0 and k - m0 + 1
-        if k + 1 == m0:
-            z[nx + 3] = 0.0                    # left limit of y_p' at t = 0
-        out = np.einsum("ijb,jb->ib", W, z) + off
+        if m0 <= k < 2 * m0:
+            x = (np.einsum("ijb,jb->ib", E11, z[:nx])
+                 + np.einsum("ijb,jb->ib", E12, X_first[k - m0]) + e1)
+            out = np.concatenate([x, np.einsum("ijb,jb->ib", Ot, x)])
+        else:
+            z[nx:] = H[k:k + 2].reshape(4, Bn)     # y_p at grid k - m0 and k - m0 + 1
+            if k + 1 == m0:
+                z[nx + 3] = 0.0                    # left limit of y_p' at t = 0
+            out = np.einsum("ijb,jb->ib", W, z) + off
         z[:nx] = out[:nx]
+        if k + 1 <= m0:
+            X_first[k + 1] = out[:nx]
         v1 = H[k + 1, 0]
         H[k + 1 + m0, 0] = out[nx]
         H[k + 1 + m0, 1] = h * (out[nx + 1] + cybr * (r - v1))

@@ -103,6 +103,9 @@ class PIDResult:
                   "constraints": {
                       "margin": {"required": self.design.margin_bound, "value": self.design.b,
                                  "holds": self.design.margin_holds},
+                      "stability": {"required": "the nominal loop (exact delay)",
+                                    "value": "stable" if self.design.stable else "UNSTABLE",
+                                    "holds": self.design.stable},
                       "weighted_sensitivity": {"required": 1.0, "value": self.design.ws_norm,
                                                "holds": self.design.ws_holds}},
                   "design": self.design.to_dict(),
@@ -143,6 +146,20 @@ class NominalLoops:
         return poly_add(poly_mul(np.repeat(d_m, len(X), 0), den),
                         poly_mul(np.repeat(n_m, len(X), 0), num))
 
+    @property
+    def time_scale(self) -> float:
+        """A time (s) to make spectral abscissae dimensionless: the delay, or 1/|fastest pole|."""
+        if self.G.delay > 0:
+            return float(self.G.delay)
+        r = np.abs(np.concatenate([self.G.poles(), self.G.zeros()]))
+        return float(1.0 / r.max()) if r.size and r.max() > 0 else 1.0
+
+    def spectral_abscissa(self, X: np.ndarray) -> np.ndarray:
+        """max Re of the closed-loop roots of the Pade(``pade_order``) model, per candidate."""
+        r = batch_roots(self.char(X, self.model))
+        return (np.array([x.real.max() for x in r]) if isinstance(r, list)
+                else r.real.max(axis=1))
+
     def __call__(self, X: np.ndarray) -> dict:
         num, den = _pid_polys(X)
         rhp, axis = rhp_count(self.char(X, self.screen))
@@ -173,9 +190,7 @@ class _Batch:
     def __call__(self, X: np.ndarray):
         ev = self.loops(X)
         stable, b, ws = ev["stable"], ev["b"], ev["ws"]
-        r = batch_roots(self.loops.char(X, self.loops.model))
-        sa = (np.array([x.real.max() for x in r]) if isinstance(r, list)
-              else r.real.max(axis=1))
+        sa = self.loops.spectral_abscissa(X)
         g_margin = self.bound - b
         g_ws = np.where(stable, ws - 1.0, UNSTABLE_VIOLATION * (1 + np.maximum(sa, 0) /
                                                                 (1 + np.abs(sa))))
@@ -201,6 +216,7 @@ def design_pid(G: DelayTF, W1: DelayTF, bounds: dict, margin_bound: float, *,
     lb = np.array([bounds[n][0] for n in NAMES], float)
     ub = np.array([bounds[n][1] for n in NAMES], float)
     log_scale = {"tau": True} if log_scale is None else log_scale  # tau spans decades
+    log_scale = {k: v for k, v in log_scale.items() if k in NAMES}
     logs = [bool(log_scale.get(n, False)) for n in NAMES]
     batch = _Batch(G, W1, margin_bound, pade_order, stability_pade_order)
     res = hka(batch, np.column_stack([lb, ub]), n_samples=n_samples, n_best=n_best,

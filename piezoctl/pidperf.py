@@ -25,7 +25,7 @@ from piezoctl.margins import (loop_stability, sensitivity_weight_infeasibility,
 from piezoctl.pid import NAMES, NominalLoops, pid_tf
 from piezoctl.system import DelayTF
 from piezoctl.timedesign import (FIGURE, OBJECTIVES, Requirements, TimeCost, TimeSettings,
-                                 plant_arrays, run_phase, smallest_ws_norm)
+                                 best_start, plant_arrays, run_phase, smallest_ws_norm)
 
 KD_LOG_FLOOR = 1e-6  # kd searched in log scale from kd_max * 1e-6 (that end is a PI in effect)
 
@@ -50,6 +50,7 @@ class PerformancePID:
     least_damped: dict
     phases: dict
     margin_bound: float
+    design_margin: float
     nfev: int
     nit: int
     seed: int | None
@@ -84,6 +85,7 @@ def design_pid_performance(nominal: DelayTF, W1: DelayTF, family: Family, box: B
                            tol: float = 0.005, seed: int = 0, n_interior: int = 4,
                            rounds: int = 3, settings: TimeSettings | None = None,
                            stability_pade_order: int = 10, compare: dict | None = None,
+                           starts: list | None = None, design_margin: float = 0.02,
                            progress=None) -> PerformancePID:
     """Minimize the worst-case step-response figure of the loop [G_theta F, K] over the box.
 
@@ -99,7 +101,14 @@ def design_pid_performance(nominal: DelayTF, W1: DelayTF, family: Family, box: B
         settling time.
     objective : {"worst_settling", "worst_iae", "worst_itae"}
     ws_bound : float, "relaxed" or "off"
+    starts : list of dict, optional
+        Known designs (e.g. the problem (9) PID) offered as starting points: each phase starts
+        from the best of them (projected onto its structure and clipped to the domain).
+    design_margin : float
+        The search aims at ``req.tightened(design_margin)`` (band and bounds tightened by this
+        fraction of the band); the constraints are reported against ``req`` itself.
     """
+    req_final, req = req, req.tightened(design_margin)
     if objective not in OBJECTIVES:
         raise InputError(f"pid.objective: expected one of {', '.join(OBJECTIVES)} "
                          f"(or spectral_abscissa, problem 9)")
@@ -160,32 +169,39 @@ def design_pid_performance(nominal: DelayTF, W1: DelayTF, family: Family, box: B
           None) if progress else None
     phases = {}
     inner = thetas
-    x0 = None
+    starts = [dict(x) for x in (starts or [])]
+
+    def clipped(vecs, fb):
+        return [np.clip(v, fb[:, 0], fb[:, 1]) for v in vecs]
+
     if lo["kd"] <= 0.0:
         free, fb, lg = space(pi_fixed)
+        x0 = best_start(factory(pi_fixed)(inner),
+                        clipped([[s_[n] for n in free] for s_ in starts], fb))
         phases["PI"], inner = run_phase("PI", factory(pi_fixed), fb, lg, inner, family, box, F,
-                                        objective, req, settings, hka_kw, rng, rounds,
+                                        objective, req, settings, hka_kw, rng, rounds, x0=x0,
                                         progress=cb)
-        x0 = phases["PI"].params
+        # the PI optimum as a PID: kd at its floor with the slowest derivative filter, so the
+        # derivative term (kd / tau at high frequency) is negligible
+        starts.append(dict(phases["PI"].params, kd=0.0, tau=hi["tau"]))
     if hi["kd"] > lo["kd"]:
         free, fb, lg = space(pid_fixed)
-        start = None
-        if x0 is not None:
-            # the PI optimum as a PID: kd at its floor with the slowest derivative filter, so
-            # the derivative term (kd / tau at high frequency) is negligible
-            start = np.array([x0[n] for n in free])
-            start[free.index("kd")] = fb[free.index("kd"), 0]
-            start[free.index("tau")] = fb[free.index("tau"), 1]
+        x0 = best_start(factory(pid_fixed)(inner),
+                        clipped([[s_[n] for n in free] for s_ in starts], fb))
+        # from a start (the PI optimum, given designs): half the iteration budget
+        kw = dict(hka_kw, max_iter=max(1, hka_kw["max_iter"] // 2)) if x0 is not None \
+            else hka_kw
         phases["PID"], inner = run_phase("PID", factory(pid_fixed), fb, lg, inner, family, box,
-                                         F, objective, req, settings, hka_kw, rng, rounds,
-                                         x0=start, progress=cb)
+                                         F, objective, req, settings, kw, rng, rounds, x0=x0,
+                                         progress=cb)
     if not phases:
         raise InputError("pid.bounds: kd = [x, x] with x > 0: the domain holds neither a PI "
                          "nor a PID search")
     chosen = min(phases.values(), key=lambda p: (not p.feasible, p.violation if not p.feasible
                                                 else p.worst))
-    return _certify(chosen, phases, objective, nominal, W1, family, box, F, req, settings,
-                    margin_bound, wsb, ws_info, reason, inner, factory, seed, compare)
+    return _certify(chosen, phases, objective, nominal, W1, family, box, F, req_final,
+                    settings, margin_bound, wsb, ws_info, reason, inner, factory, seed, compare,
+                    design_margin)
 
 
 def _constraint(required, value, holds, **extra) -> dict:
@@ -193,9 +209,10 @@ def _constraint(required, value, holds, **extra) -> dict:
 
 
 def _certify(chosen, phases, objective, nominal, W1, family, box, F, req, settings,
-             margin_bound, wsb, ws_info, reason, inner, factory, seed, compare):
+             margin_bound, wsb, ws_info, reason, inner, factory, seed, compare, margin):
     params = chosen.params
-    cost = factory({})(inner)
+    cost = TimeCost(objective, plant_arrays(family, inner, F), req, factory({})(inner).nominal,
+                    margin_bound, wsb, settings)
     X = np.array([[params[n] for n in NAMES]])
     fig = cost.figures(X, keep=True, pade_order=10, window=max(settings.window,
                                                               4 * req.settling_time))
@@ -234,11 +251,11 @@ def _certify(chosen, phases, objective, nominal, W1, family, box, F, req, settin
     vals = getattr(fig, figure)[0]
     iw = int(np.argmax(vals))
     box_worst = chosen.worst if chosen.worst > float(vals[iw]) else float(vals[iw])
-    ld = fig.modes.least_damped()
+    ld = {k: v[0] for k, v in fig.least_damped().items()}
     j = int(np.nanargmin(np.where(np.isfinite(ld["damping"]), ld["damping"], np.inf)))
     least = {k: float(v[j]) for k, v in ld.items()}
     least["theta"] = box.as_dict(inner[j])
-    least["envelope_at_settling_time"] = float(fig.modes.envelope([req.settling_time])[j, 0])
+    least["envelope_at_settling_time"] = float(fig.envelope(req.settling_time)[0, j])
     if feasible:
         expl = (f"all constraints hold (b = {m.b:.4g} >= {margin_bound:.4g}; every evaluated "
                 f"plant stable with the exact delay); worst {figure.replace('_', ' ')} over the "
@@ -279,5 +296,6 @@ def _certify(chosen, phases, objective, nominal, W1, family, box, F, req, settin
                "certified": False},
         inner=inner_d, least_damped=least,
         phases={k: p.to_dict() for k, p in phases.items()}, margin_bound=float(margin_bound),
+        design_margin=float(margin),
         nfev=sum(p.nfev for p in phases.values()), nit=sum(p.nit for p in phases.values()),
         seed=seed, history=hist, history_violation=hist_v, compare=cmp)

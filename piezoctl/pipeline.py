@@ -243,26 +243,75 @@ def margin_bound(ctx: Context) -> tuple[float, str]:
                      "nor reached through a shaping filter: give a number")
 
 
+def _shaping_filter(ctx: Context):
+    """The designed shaping filter F (from shaping.json), or None without a shaping section."""
+    if ctx.spec.shaping is None:
+        return None
+    return ctx.problem.filter(read_artifact(ctx, "shape")["params"])
+
+
 def stage_pid(ctx: Context) -> dict:
+    """The structured PID: the spec's objective (default: worst-case settling time over the
+    family) and, beside it, problem (9) as printed (``pid.problem9``)."""
     from piezoctl.pid import design_pid
 
     p, s = ctx.problem, ctx.spec
     bound, source = margin_bound(ctx)
     h = s.pid.hka
-    cb = _progress_cb(ctx, "pid: problem (9)")
-    r = design_pid(p.nominal, p.W1, dict(s.pid.bounds), bound, pade_order=s.pid.pade_order,
-                   stability_pade_order=s.pid.stability_pade_order, log_scale=s.pid.log_scale,
-                   n_samples=h.n_samples, n_best=h.n_best, alpha=h.alpha, max_iter=h.max_iter,
-                   tol=h.tol, seed=ctx.stage_seed(h),
-                   compare=dict(s.pid.compare) if s.pid.compare else None, progress=cb)
-    _done(ctx, cb)
-    doc = r.to_dict()
+    seed = ctx.stage_seed(h)
+    hka_kw = dict(n_samples=h.n_samples, n_best=h.n_best, alpha=h.alpha, max_iter=h.max_iter,
+                  tol=h.tol)
+    p9 = None
+    if s.pid.objective == "spectral_abscissa" or s.pid.problem9:
+        cb = _progress_cb(ctx, "pid: problem (9)")
+        p9 = design_pid(p.nominal, p.W1, dict(s.pid.bounds), bound, pade_order=s.pid.pade_order,
+                        stability_pade_order=s.pid.stability_pade_order,
+                        log_scale=s.pid.log_scale, seed=seed,
+                        compare=dict(s.pid.compare) if s.pid.compare else None, progress=cb,
+                        **hka_kw)
+        _done(ctx, cb)
+    if s.pid.objective == "spectral_abscissa":
+        doc = p9.to_dict()
+        doc["objective"] = "spectral_abscissa"
+        r = p9.design
+        ctx.log(f"[bold]pid[/] (problem 9): K = {r.controller}: b = {r.b:.4f} (>= {bound:.4f}: "
+                f"{'yes' if r.margin_holds else 'NO'}), ||W1 S|| = {r.ws_norm:.4f} (<= 1: "
+                f"{'yes' if r.ws_holds else 'NO'})")
+    else:
+        from piezoctl.pidperf import design_pid_performance
+        from piezoctl.timedesign import Requirements, TimeSettings
+
+        req = Requirements.from_spec(s.performance)
+        F = _shaping_filter(ctx)
+        T = float(p.family.batch(p.box.center[None]).delay[0]) + (F.delay if F else 0.0)
+        settings = TimeSettings(
+            window=s.pid.window or 2.0 * req.settling_time,
+            dt=s.pid.time_step or (T / 2 if T > 0 else req.settling_time / 100))
+        cb = _progress_cb(ctx, f"pid: {s.pid.objective} over the family")
+        r = design_pid_performance(
+            p.nominal, p.W1, p.family, p.box, F, dict(s.pid.bounds), bound, req,
+            objective=s.pid.objective, ws_bound=s.pid.ws_bound, ws_slack=s.pid.ws_slack,
+            log_scale=s.pid.log_scale, seed=seed, n_interior=s.pid.n_interior,
+            rounds=s.pid.rounds, settings=settings,
+            stability_pade_order=s.pid.stability_pade_order,
+            compare=dict(s.pid.compare) if s.pid.compare else None,
+            starts=[p9.params] if p9 is not None else None, design_margin=s.pid.design_margin,
+            progress=cb, **hka_kw)
+        _done(ctx, cb)
+        doc = r.to_dict()
+        if p9 is not None:
+            doc["problem9"] = p9.to_dict()
+        w = r.worst
+        ctx.log(f"[bold]pid[/] ({s.pid.objective}, {r.structure}): K = {r.controller}: worst "
+                f"{w['figure'].replace('_', ' ')} {w['value']:.6g} at {w['theta']} (search); "
+                + "; ".join(f"{k} {'ok' if c['holds'] else 'FAILS'}"
+                            for k, c in r.constraints.items()))
+        if p9 is not None:
+            ctx.log(f"[bold]pid[/] (problem 9 as printed): K = {p9.design.controller}, "
+                    f"{'feasible' if p9.feasible else 'infeasible'}")
     doc["margin_bound_source"] = source
-    ctx.log(f"[bold]pid[/]: K = {r.design.controller}: b = {r.design.b:.4f} (>= {bound:.4f}: "
-            f"{'yes' if r.design.margin_holds else 'NO'}), ||W1 S|| = {r.design.ws_norm:.4f} "
-            f"(<= 1: {'yes' if r.design.ws_holds else 'NO'})")
-    if not r.feasible:
-        ctx.log(f"[yellow]pid[/]: {r.explanation}")
+    if not doc["feasible"]:
+        ctx.log(f"[yellow]pid[/]: {doc['explanation']}")
     write_artifact(ctx, "pid", doc)
     return doc
 
@@ -297,57 +346,59 @@ def stage_verify(ctx: Context) -> dict:
     from piezoctl.verify import verification_plants, verify_design
 
     p, s = ctx.problem, ctx.spec
-    thetas, labels = verification_plants(p, s.verify.n_random, ctx.seed)
-    common = dict(thetas=thetas, labels=labels, perf=s.performance,
-                  t_final=s.verify.t_final, dt=s.verify.dt)
     pid_doc = read_artifact(ctx, "pid")
-    F = None
-    F_cmp = None
-    if s.shaping is not None:
-        sh = read_artifact(ctx, "shape")
-        F = p.filter(sh["params"])
-        if s.shaping.compare:
-            F_cmp = p.filter(dict(s.shaping.compare))
-    results = {}
-    kp = pid_doc["params"]
-    n_designs = 1 + bool(s.pid.compare) + (1 + bool(s.hinf.compare)) * bool(s.hinf.enabled)
-    cb = _progress_cb(ctx, "verify: step responses")
-    done = [0]
+    extra = []
+    worst = pid_doc.get("worst", {}).get("theta")
+    if worst:
+        extra.append(("pid_worst", [worst[n] for n in p.box.names]))
+    thetas, labels = verification_plants(p, s.verify.n_random, ctx.seed, grid=s.verify.grid,
+                                         extra=extra)
+    common = dict(thetas=thetas, labels=labels, perf=s.performance,
+                  t_final=s.verify.t_final, dt=s.verify.dt, horizon=s.verify.horizon)
+    F = _shaping_filter(ctx)
+    F_cmp = p.filter(dict(s.shaping.compare)) if s.shaping is not None and \
+        s.shaping.compare else None
 
-    def tick():
-        done[0] += 1
-        if cb is not None:
-            cb(done[0], n_designs)
+    def pid_of(params):
+        return pid_tf(params["kp"], params["ki"], params["kd"], params["tau"])
 
-    results["pid"] = verify_design("pid", p, pid_tf(kp["kp"], kp["ki"], kp["kd"], kp["tau"]),
-                                   F=F, nominal=p.nominal, **common)
-    tick()
+    jobs = [("pid", lambda: verify_design("pid", p, pid_of(pid_doc["params"]), F=F,
+                                          nominal=p.nominal, **common))]
+    if "problem9" in pid_doc:
+        jobs.append(("pid_problem9", lambda: verify_design(
+            "pid_problem9", p, pid_of(pid_doc["problem9"]["params"]), F=F, nominal=p.nominal,
+            **common)))
     if s.pid.compare:
-        c = s.pid.compare
-        results["pid_compare"] = verify_design("pid_compare", p,
-                                               pid_tf(c["kp"], c["ki"], c["kd"], c["tau"]),
-                                               F=F_cmp if F_cmp is not None else F,
-                                               nominal=p.nominal, **common)
-        tick()
+        jobs.append(("pid_compare", lambda: verify_design(
+            "pid_compare", p, pid_of(s.pid.compare), F=F_cmp if F_cmp is not None else F,
+            nominal=p.nominal, **common)))
     if s.hinf.enabled:
         hd = read_artifact(ctx, "hinf")
         ss = hd["state_space"]
         K = control.ss(np.array(ss["A"]), np.array(ss["B"]), np.array(ss["C"]),
                        np.array(ss["D"]))
-        results["hinf"] = verify_design("hinf", p, K, F=None, nominal=p.central_plant(),
-                                        **common)
-        tick()
+        jobs.append(("hinf", lambda: verify_design("hinf", p, K, F=None,
+                                                   nominal=p.central_plant(), **common)))
         if s.hinf.compare:
-            results["hinf_compare"] = verify_design("hinf_compare", p,
-                                                    DelayTF.parse(s.hinf.compare), F=None,
-                                                    nominal=p.central_plant(), **common)
-            tick()
+            jobs.append(("hinf_compare", lambda: verify_design(
+                "hinf_compare", p, DelayTF.parse(s.hinf.compare), F=None,
+                nominal=p.central_plant(), **common)))
+    cb = _progress_cb(ctx, "verify: step responses")
+    results = {}
+    for i, (name, job) in enumerate(jobs):
+        results[name] = job()
+        if cb is not None:
+            cb(i + 1, len(jobs))
     doc = {k: v.to_dict() for k, v in results.items()}
     doc["settling_band"] = s.performance.settling_band
     for k, v in results.items():
-        ctx.log(f"[bold]verify[/] {k}: worst settling {v.worst_settling_time * 1e3:.3f} ms, "
-                f"overshoot {v.worst_overshoot:.3f} %, steady-state error "
-                f"{v.worst_steady_state_error:.2e}, min b {v.min_b:.4f}, "
+        ld = v.least_damped
+        ctx.log(f"[bold]verify[/] {k}: worst settling {v.worst_settling_time * 1e3:.3f} ms "
+                f"({v.worst_plants['settling_time']['plant']}), overshoot "
+                f"{v.worst_overshoot:.3f} %, final error {v.worst_steady_state_error:.2e}, "
+                f"residual after {s.performance.settling_time * 1e3:g} ms "
+                f"{v.worst_residual * 100:.3g} %, least-damped mode "
+                f"{ld['frequency']:.5g} rad/s zeta {ld['damping']:.3g}, min b {v.min_b:.4f}, "
                 f"{'meets' if v.meets_spec else 'does NOT meet'} the spec")
     write_artifact(ctx, "verify", doc)
     ctx.verify_objects = results  # for CSV and plots in the same run
@@ -434,11 +485,16 @@ def combine(ctx: Context, docs: dict) -> dict:
                           "compare": sh["compare"]}
     else:
         res["shaping"] = None
-    res["pid"] = {"params": pid["params"], "b": pid["b"], "ws_norm": pid["ws_norm"],
-                  "feasible": pid["feasible"], "spectral_abscissa": pid["spectral_abscissa"],
-                  "margin_bound": pid["margin_bound"], "explanation": pid["explanation"],
-                  "structural_reason": pid["structural_reason"],
-                  "smallest_ws_norm": pid["smallest_ws_norm"], "compare": pid["compare"]}
+    res["pid"] = {k: pid.get(k) for k in
+                  ("params", "objective", "b", "ws_norm", "feasible", "constraints",
+                   "margin_bound", "explanation", "structural_reason", "structure",
+                   "controller", "worst", "least_damped", "ws_bound", "spectral_abscissa",
+                   "smallest_ws_norm", "compare") if k in pid}
+    if "problem9" in pid:
+        q = pid["problem9"]
+        res["pid"]["problem9"] = {k: q[k] for k in ("params", "b", "ws_norm", "feasible",
+                                                    "spectral_abscissa", "explanation",
+                                                    "constraints")}
     if "hinf" in docs:
         h = docs["hinf"]
         res["hinf"] = {"gamma": h["gamma"], "gamma_opt": h["gamma_opt"], "order": h["order"],
@@ -446,14 +502,17 @@ def combine(ctx: Context, docs: dict) -> dict:
     else:
         res["hinf"] = None
     keys = ("worst_settling_time", "worst_overshoot", "worst_steady_state_error",
-            "worst_peak_control", "min_b", "all_stable", "meets_spec", "passes", "nominal")
+            "worst_residual", "worst_accuracy_settling_time", "worst_peak_control",
+            "worst_plants", "least_damped", "min_b", "all_stable", "meets_spec", "passes",
+            "nominal")
     res["verify"] = {k: {kk: v[kk] for kk in keys} for k, v in ver.items() if isinstance(v, dict)}
     res["verify"]["settling_band"] = ver["settling_band"]
     res["meets_spec"] = bool(pid["feasible"] and ver["pid"]["meets_spec"])
     res["meets_spec_reason"] = (
-        "the PID satisfies problem (9) and the verified family meets the performance spec"
-        if res["meets_spec"] else
-        "; ".join(([] if pid["feasible"] else ["problem (9) is infeasible for the PID"])
+        f"the PID ({pid['objective']}) meets its constraints and the verified family meets "
+        f"the performance spec" if res["meets_spec"] else
+        "; ".join(([] if pid["feasible"] else
+                   [f"the PID ({pid['objective']}) does not meet its constraints"])
                   + ([] if ver["pid"]["meets_spec"] else
                      ["verification: " + ", ".join(k for k, ok in ver["pid"]["passes"].items()
                                                    if not ok) + " not met"])))
@@ -473,16 +532,25 @@ def write_tables(ctx: Context, docs: dict) -> list[Path]:
         files.append(atomic_write_csv(out / f"control_{name}.csv", ["time_s"] + v.labels,
                                       [v.t] + list(v.u)))
     p = ctx.problem
+    from piezoctl.shaping import shaping_grid
+    from piezoctl.worstcase import family_grid
+
+    # the curve on the grid the reported worst case was computed on, with its refined peak,
+    # so the plotted maximum is the reported number
     if "shape" in docs:
         F = p.filter(docs["shape"]["params"])
         th = [docs["shape"]["worst_theta"][n] for n in p.box.names]
         Gw = p.family.member(th) * F
         ref = p.nominal
+        grid = shaping_grid(p.nominal, p.family, p.box, p.shaping_family, p.shaping_box)
+        peak = docs["shape"]["peak_frequency"]
     else:
         th = [docs["nugap"]["theta"][n] for n in p.box.names]
         Gw = p.family.member(th)
         ref = p.central_plant()
-    w = np.logspace(0, 6, 2000)
+        grid = family_grid([ref], p.family, p.box)
+        peak = docs["nugap"]["peak_frequency"]
+    w = np.unique(np.concatenate([grid, [float(peak)] if np.isfinite(float(peak)) else []]))
     k = chordal_pairs(*Gw.pair(w), *ref.pair(w))
     files.append(atomic_write_csv(out / "chordal_worst.csv", ["omega_rad_s", "chordal"],
                                   [w, k]))

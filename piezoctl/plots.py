@@ -56,6 +56,7 @@ def write_plots(ctx, docs: dict) -> list[Path]:
         axes[0].set_ylabel("output (unit step)")
         files += _save(fig, out, f"step_{name}")
         plt.close(fig)
+    files += _plot_step_all(plt, out, ctx.verify_objects or {}, perf)
     p = ctx.problem
     w = np.logspace(1, 6, 3000)
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -73,8 +74,13 @@ def write_plots(ctx, docs: dict) -> list[Path]:
     files += _save(fig, out, "bode_shaped")
     plt.close(fig)
     data = np.loadtxt(out / "chordal_worst.csv", delimiter=",", skiprows=1)
+    data = data[data[:, 0] > 0]
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.semilogx(data[:, 0], data[:, 1])
+    i = int(np.argmax(data[:, 1]))
+    ax.plot(data[i, 0], data[i, 1], "o", color="r",
+            label=f"worst {data[i, 1]:.6f} at {data[i, 0]:.6g} rad/s")
+    ax.legend()
     ax.set_xlabel("frequency [rad/s]")
     ax.set_ylabel("chordal distance")
     ax.set_title("chordal distance, worst plant vs nominal")
@@ -91,6 +97,36 @@ def write_plots(ctx, docs: dict) -> list[Path]:
     ax.legend()
     ax.grid(alpha=0.3)
     files += _save(fig, out, "hka_convergence")
+    plt.close(fig)
+    return files
+
+
+def _plot_step_all(plt, out: Path, designs: dict, perf) -> list[Path]:
+    """The worst-case step response (the plant of the worst settling time) of every design side
+    by side, with the nominal response, the band and the required settling time."""
+    if not designs:
+        return []
+    n = len(designs)
+    fig, axes = plt.subplots(2, n, figsize=(3.6 * n, 5.5), sharex=True, squeeze=False,
+                             gridspec_kw={"height_ratios": [3, 1.4]})
+    for j, (name, v) in enumerate(designs.items()):
+        i = v.labels.index(v.worst_plants["settling_time"]["plant"])
+        t_ms = v.t * 1e3
+        ax = axes[0, j]
+        ax.axhspan(1 - perf.settling_band, 1 + perf.settling_band, color="0.9")
+        ax.axvline(perf.settling_time * 1e3, color="r", ls="--", lw=0.8)
+        ax.plot(t_ms, v.y_nominal, color="0.5", lw=0.8, label="nominal")
+        ax.plot(t_ms, v.y[i], color="C0", lw=1.0, label=f"worst: {v.labels[i]}")
+        ax.set_title(f"{name}\nworst settling {v.worst_settling_time * 1e3:.2f} ms, "
+                     f"overshoot {v.worst_overshoot:.2f} %", fontsize=9)
+        ax.legend(fontsize=7, loc="lower right")
+        ax.grid(alpha=0.3)
+        axes[1, j].plot(t_ms, v.u[i], color="C1", lw=0.8)
+        axes[1, j].set_xlabel("time [ms]")
+        axes[1, j].grid(alpha=0.3)
+    axes[0, 0].set_ylabel("output (unit step)")
+    axes[1, 0].set_ylabel("control u")
+    files = _save(fig, out, "step_worst_all")
     plt.close(fig)
     return files
 

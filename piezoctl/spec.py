@@ -187,7 +187,34 @@ class WorstCaseSpec(_Model):
 
 
 class PIDSpec(_Model):
-    """Problem (9): PID (eq. 2) minimizing the spectral abscissa s.t. b >= nu and ||W1 S|| <= 1."""
+    """The structured PID of eq. (2): a worst-case time-domain design over the family, or
+    problem (9) as printed (``objective: spectral_abscissa``), subject to b >= nu and
+    ||W1 S|| <= ws_bound."""
+
+    objective: Literal["worst_settling", "worst_iae", "worst_itae", "spectral_abscissa"] = Field(
+        "worst_settling", description="worst_settling: minimize the worst-case settling time "
+        "over the family (overshoot and steady-state error bounded over the family); "
+        "worst_iae / worst_itae: a smooth worst-case integral; spectral_abscissa: problem (9) "
+        "of the paper")
+    ws_bound: Union[float, Literal["relaxed", "off"]] = Field(
+        1.0, description="bound on ||W1 S||_inf: 1 (the paper), a number, `relaxed` (the "
+        "smallest value the search attains times 1 + ws_slack) or `off`")
+    ws_slack: float = Field(0.1, ge=0, description="relative slack of `ws_bound: relaxed`")
+    problem9: bool = Field(True, description="with a time-domain objective, also solve problem "
+                           "(9) as printed and verify it beside the performance design")
+    n_interior: int = Field(4, ge=0, le=200, description="random interior plants of the inner "
+                            "set (besides the vertices and the centre)")
+    rounds: int = Field(3, ge=1, le=10, description="outer-approximation rounds: the worst "
+                        "plant of the box joins the inner set")
+    design_margin: float = Field(0.02, ge=0, lt=0.5, description="the time-domain search aims "
+                                 "at the settling band and bounds tightened by this fraction "
+                                 "of the band (room for plants between the searched ones)")
+    window: Optional[float] = Field(None, gt=0, description="simulated window of a candidate, "
+                                    "s (default 2 x performance.settling_time; the modal "
+                                    "envelope covers the time after it)")
+    time_step: Optional[float] = Field(None, gt=0, description="largest simulation step of a "
+                                       "candidate, s (default delay/2; the delay is a whole "
+                                       "number of steps)")
 
     bounds: dict[Literal["kp", "ki", "kd", "tau"], Bounds] = Field(
         {"kp": (0.0, 10.0), "ki": (0.0, 1e4), "kd": (0.0, 10.0), "tau": (1e-6, 1.0)},
@@ -200,7 +227,9 @@ class PIDSpec(_Model):
     stability_pade_order: int = Field(10, ge=1, le=10, description="Pade order used to screen "
                                       "candidates for stability (the final design is certified "
                                       "with the exact delay)")
-    log_scale: dict[str, bool] = Field({"tau": True}, description="search these in log scale")
+    log_scale: Optional[dict[str, bool]] = Field(
+        None, description="search these in log scale (default: tau; kd too in the time-domain "
+                          "design, from kd_max * 1e-6)")
     hka: HKASettings = HKASettings(max_iter=100)
     compare: Optional[dict[Literal["kp", "ki", "kd", "tau"], float]] = Field(
         None, description="a given PID to evaluate too (e.g. the paper's gains, eq. 14)")
@@ -240,16 +269,34 @@ class PerformanceSpec(_Model):
     settling_time: float = Field(5e-3, gt=0, description="seconds")
     settling_band: float = Field(0.02, gt=0, lt=1, description="relative band around the "
                                                                "setpoint (0.02 = 2 %)")
-    max_overshoot: float = Field(0.0, ge=0, description="percent")
+    max_overshoot: Union[float, Literal["band"]] = Field(
+        0.0, description="percent, or `band`: an overshoot within the settling band counts as "
+                         "none (it is not told apart from settling ripple)")
     overshoot_tolerance: float = Field(0.01, ge=0, description="percent counted as none")
-    steady_state_error: float = Field(1e-3, gt=0, description="relative (0.001 = 0.1 %)")
+    steady_state_error: float = Field(1e-3, gt=0, description="relative (0.001 = 0.1 %): the "
+                                      "final value |y(inf) - r|/|r|, exact")
+    max_residual: Optional[float] = Field(None, gt=0, description="relative bound on the "
+                                          "ringing left after settling_time: sup |y - r|/|r| "
+                                          "over t >= settling_time (whole time axis)")
+
+    @field_validator("max_overshoot")
+    @classmethod
+    def _os(cls, v):
+        if v != "band" and not v >= 0:
+            raise ValueError("expected a percentage >= 0 or `band`")
+        return v
 
 
 class VerifySpec(_Model):
     n_random: int = Field(20, ge=0, description="random plants of the box besides the vertices")
     t_final: float = Field(0.02, gt=0, description="simulated time, seconds")
-    dt: float = Field(1e-5, gt=0, description="time step, seconds (delays in whole or "
-                                              "fractional steps, both exact in the scheme)")
+    dt: float = Field(2.5e-5, gt=0, description="largest simulation step and output step of "
+                      "the CSV files, seconds (the delay is a whole number of steps; the step "
+                      "is halved until two steps agree)")
+    grid: int = Field(3, ge=0, le=6, description="plants per axis of a grid of the box "
+                      "(0 or 2: none besides the vertices)")
+    horizon: float = Field(2.0, gt=0, description="longest simulated time, s, when the modal "
+                           "envelope at t_final does not yet keep a response in the band")
 
 
 class OutputSpec(_Model):

@@ -47,18 +47,52 @@ class StepFigures:
     band: float
     t_window: float
     t_residual: float
-    responses: LoopResponses | None = None
-    modes: LoopModes | None = None
+    fine_band: float | None = None
+    fine_settling_time: np.ndarray | None = None   # settling time for ``fine_band``
+    responses: list | None = None     # [(plant indices, LoopResponses)] per delay group
+    modes: list | None = None         # [(plant indices, LoopModes)]
 
     @property
     def stable(self) -> np.ndarray:
         return self.spectral_abscissa < 0
 
+    def least_damped(self) -> dict:
+        """Per (controller, plant): the least-damped closed-loop mode (needs ``keep``)."""
+        nC, nP = self.settling_time.shape
+        out = {}
+        for idx, M in self.modes:
+            for k, v in M.least_damped().items():
+                out.setdefault(k, np.full((nC, nP), np.nan))[:, idx] = v.reshape(nC, len(idx))
+        return out
+
+    def envelope(self, t: float) -> np.ndarray:
+        """The modal envelope A(t) per (controller, plant), relative to |r| (needs ``keep``)."""
+        nC, nP = self.settling_time.shape
+        out = np.full((nC, nP), np.nan)
+        for idx, M in self.modes:
+            out[:, idx] = M.envelope([t])[:, 0].reshape(nC, len(idx)) / abs(M.r)
+        return out
+
+
+def refined_peaks(x: np.ndarray) -> np.ndarray:
+    """Samples with each local maximum replaced by its parabolic interpolation through the
+    neighbours, so a peak between samples is not missed (error O(h^3) instead of O(h^2))."""
+    x = np.asarray(x, float)
+    a, b, c = x[..., :-2], x[..., 1:-1], x[..., 2:]
+    curv = a - 2 * b + c
+    is_peak = (b >= a) & (b >= c) & (curv < 0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        top = b - (c - a) ** 2 / (8 * curv)
+    out = x.copy()
+    out[..., 1:-1] = np.where(is_peak, np.maximum(b, top), b)
+    return out
+
 
 def settling_times(t: np.ndarray, err: np.ndarray, band: float) -> np.ndarray:
-    """Last exit of |err| from [0, band] (linear interpolation between samples); inf when the
-    last sample is outside; 0 when no sample is outside. ``err`` (..., nt) relative."""
-    e = np.abs(err)
+    """Last exit of |err| from [0, band] (linear interpolation between samples, local maxima
+    refined between samples); inf when the last sample is outside; 0 when no sample is outside.
+    ``err`` (..., nt) relative."""
+    e = refined_peaks(np.abs(err))
     out = e > band
     nt = t.size
     any_out = out.any(axis=-1)
@@ -101,8 +135,12 @@ def _envelope_crossing(modes: LoopModes, level: np.ndarray, t0: float, extra: np
 
 def step_figures(plant_num, plant_den, delays, ctrl_num, ctrl_den, *, band: float,
                  t_window: float, dt: float, r: float = 1.0, t_residual: float | None = None,
-                 pade_order: int = 10, keep: bool = False) -> StepFigures:
-    """Figures of every controller (C) on every plant (P); plants grouped by delay inside."""
+                 pade_order: int = 10, keep: bool = False,
+                 fine_band: float | None = None) -> StepFigures:
+    """Figures of every controller (C) on every plant (P); plants grouped by delay inside.
+
+    ``fine_band`` (optional) adds the settling time for a second, tighter band (e.g. the
+    steady-state accuracy); ``keep`` keeps the responses and modes of each delay group."""
     plant_num = np.atleast_2d(np.asarray(plant_num, float))
     plant_den = np.atleast_2d(np.asarray(plant_den, float))
     delays = np.atleast_1d(np.asarray(delays, float))
@@ -115,29 +153,33 @@ def step_figures(plant_num, plant_den, delays, ctrl_num, ctrl_den, *, band: floa
     t_res = t_window if t_residual is None else float(t_residual)
     fields = {k: np.empty((nC, nP)) for k in
               ("settling_time", "overshoot", "final_error", "residual", "iae", "itae",
-               "peak_control", "spectral_abscissa", "envelope_end", "mismatch")}
+               "peak_control", "spectral_abscissa", "envelope_end", "mismatch",
+               "fine_settling_time")}
     det = np.empty((nC, nP), bool)
-    resp = mods = None
+    resp, mods = [], []
     for d, idx in groups.items():
         idx = np.asarray(idx)
         R = simulate_loops(plant_num[idx], plant_den[idx], np.full(idx.size, d), ctrl_num,
                            ctrl_den, t_window, dt, r)
         M = loop_modes(plant_num[idx], plant_den[idx], d, ctrl_num, ctrl_den, r=r,
                        pade_order=pade_order)
-        if keep and len(groups) == 1:
-            resp, mods = R, M
-        g = _group_figures(R, M, band, r, t_res, nC, idx.size)
+        if keep:
+            resp.append((idx, R))
+            mods.append((idx, M))
+        g = _group_figures(R, M, band, r, t_res, nC, idx.size, fine_band)
         for k, v in g.items():
             if k == "settling_determined":
                 det[:, idx] = v
             else:
                 fields[k][:, idx] = v
+    fine = fields.pop("fine_settling_time")
     return StepFigures(settling_determined=det, band=band, t_window=t_window, t_residual=t_res,
-                       responses=resp, modes=mods, **fields)
+                       fine_band=fine_band, fine_settling_time=fine if fine_band else None,
+                       responses=resp if keep else None, modes=mods if keep else None, **fields)
 
 
 def _group_figures(R: LoopResponses, M: LoopModes, band: float, r: float, t_res: float,
-                   nC: int, nP: int) -> dict:
+                   nC: int, nP: int, fine_band: float | None = None) -> dict:
     t = R.t
     y = R.y.reshape(nC * nP, t.size)
     err = (y - r) / abs(r)
@@ -149,21 +191,14 @@ def _group_figures(R: LoopResponses, M: LoopModes, band: float, r: float, t_res:
     sa = M.spectral_abscissa
     extra = mismatch + np.abs(final)                                 # relative
     A_end = np.where(sa < 0, M.envelope([t_end])[:, 0] / abs(r) + extra, np.inf)
-    ts_win = settling_times(t, err, band)
-    determined = A_end <= band
-    t_star = np.full(len(err), np.inf)
-    need = ~determined & (sa < 0)
-    if np.any(need):
-        sub = LoopModes(M.roots[need], M.residues[need], M.converged[need],
-                        M.final_error[need], M.r)
-        t_star[need] = _envelope_crossing(sub, np.full(int(need.sum()), band * abs(r)), t_end,
-                                          extra[need] * abs(r))
-    ts = np.where(determined, ts_win,
-                  np.maximum(np.where(np.isfinite(ts_win), ts_win, 0.0), t_star))
-    over = np.maximum(0.0, np.max(err, axis=1)) * 100.0
+    ts, determined = _settling(t, err, band, A_end, sa, M, extra, r)
+    fine = (_settling(t, err, fine_band, A_end, sa, M, extra, r)[0] if fine_band
+            else np.full(len(err), np.nan))
+    over = np.maximum(0.0, np.max(refined_peaks(err), axis=1)) * 100.0
     over = np.maximum(over, np.where(determined, 0.0, A_end * 100.0))
     k_res = np.searchsorted(t, t_res)
-    res_win = np.max(np.abs(err[:, k_res:]), axis=1) if k_res < t.size else np.zeros(len(err))
+    res_win = (np.max(refined_peaks(np.abs(err))[:, k_res:], axis=1) if k_res < t.size
+               else np.zeros(len(err)))
     A_res = M.envelope([max(t_res, t_end)])[:, 0] / abs(r) + extra
     residual = np.maximum(res_win, np.where(sa < 0, A_res, np.inf))
     ae = np.abs(err)
@@ -178,4 +213,21 @@ def _group_figures(R: LoopResponses, M: LoopModes, band: float, r: float, t_res:
             "residual": residual.reshape(shape), "iae": iae.reshape(shape),
             "itae": itae.reshape(shape), "peak_control": peak.reshape(shape),
             "spectral_abscissa": sa.reshape(shape), "envelope_end": A_end.reshape(shape),
-            "mismatch": mismatch.reshape(shape)}
+            "mismatch": mismatch.reshape(shape), "fine_settling_time": fine.reshape(shape)}
+
+
+def _settling(t, err, band, A_end, sa, M: LoopModes, extra, r):
+    """Settling times for ``band``: from the window where the envelope at its end is inside the
+    band (determined), else the envelope's crossing (an upper bound)."""
+    ts_win = settling_times(t, err, band)
+    determined = A_end <= band
+    t_star = np.full(len(err), np.inf)
+    need = ~determined & (sa < 0)
+    if np.any(need):
+        sub = LoopModes(M.roots[need], M.residues[need], M.converged[need],
+                        M.final_error[need], M.r)
+        t_star[need] = _envelope_crossing(sub, np.full(int(need.sum()), band * abs(r)), t[-1],
+                                          extra[need] * abs(r))
+    ts = np.where(determined, ts_win,
+                  np.maximum(np.where(np.isfinite(ts_win), ts_win, 0.0), t_star))
+    return ts, determined

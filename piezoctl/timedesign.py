@@ -59,6 +59,18 @@ class Requirements:
     steady_state_error: float
     max_residual: float | None = None
 
+    def tightened(self, margin: float) -> "Requirements":
+        """The requirements a design aims at so that it keeps them with room to spare: the band
+        and the residual bound times (1 - margin), the overshoot bound lowered by margin times
+        the band. Settling time is piecewise constant (a ripple peak at the band edge decides
+        it), so a design judged on the exact band sits on a knife edge that a plant between
+        the searched ones, or the verification's finer step, can tip over."""
+        return Requirements(self.settling_time, self.band * (1 - margin),
+                            self.max_overshoot - 100 * margin * self.band,
+                            self.steady_state_error,
+                            None if self.max_residual is None else
+                            self.max_residual * (1 - margin))
+
     @classmethod
     def from_spec(cls, perf) -> "Requirements":
         os_ = perf.max_overshoot
@@ -138,14 +150,23 @@ class TimeCost:
         val = np.where(np.isfinite(val), val, cap + fig.t_window * np.minimum(
             np.nan_to_num(fig.envelope_end, nan=1e3, posinf=1e3), 1e3))
         cost = val.max(axis=1) + 1e-3 * val.mean(axis=1)
-        unstable = (~fig.stable).sum(axis=1) + (~nom["stable"])
-        g = np.column_stack([
-            self.bound - nom["b"],
-            unstable.astype(float),
+        # instability: 1 (below every stable candidate) plus how far the rightmost closed-loop
+        # root of the family (1/s, times the required settling time) and of the nominal lie in
+        # the right half plane, so the search is led back towards stability
+        sa = np.maximum(np.nan_to_num(fig.spectral_abscissa, nan=1e6), 0.0)
+        sa_nom = np.maximum(self.nominal.spectral_abscissa(X), 0.0)
+        bad = (np.nan_to_num(fig.spectral_abscissa, nan=1.0).max(axis=1) >= 0) | ~nom["stable"]
+        g_stab = np.where(bad, 1.0 + np.minimum((sa.max(axis=1) + sa_nom)
+                                                * req.settling_time, 1e3), 0.0)
+        ok = ~bad[:, None]
+        figs = np.column_stack([
             (fig.overshoot.max(axis=1) - req.max_overshoot) / 100.0,
             fig.final_error.max(axis=1) - req.steady_state_error,
             (fig.residual.max(axis=1) - req.max_residual) if req.max_residual is not None
-            else np.zeros(len(X)),
+            else np.zeros(len(X))])
+        figs = np.where(ok, figs, 0.0)      # the figures of an unstable loop mean nothing
+        g = np.column_stack([
+            self.bound - nom["b"], g_stab, figs,
             (nom["ws"] / self.ws_bound - 1.0) if self.ws_bound is not None
             else np.zeros(len(X))])
         g = np.where(np.isfinite(g), g, 1e3)
@@ -173,13 +194,14 @@ class WorstPlant:
         return dict(self.__dict__)
 
 
-def worst_plant(params: dict, family: Family, box: Box, F: DelayTF | None, objective: str,
+def worst_plant(params: dict, family: Family, box: Box, F: DelayTF | None, figure: str,
                 req: Requirements, settings: TimeSettings, *, seed=0, n_samples: int = 40,
                 max_iter: int = 25) -> WorstPlant:
-    """The plant of the box maximizing the design's figure (vertices + centre, then HKA)."""
+    """The plant of the box maximizing a step figure of the design (``settling_time``,
+    ``overshoot``, ``residual``, ``iae``, ``itae``): every vertex and the centre, then HKA.
+    An unstable loop counts as the worst (1e3)."""
     X = np.array([[params[n] for n in NAMES]], float)
     cn, cd = _pid_polys(X)
-    figure = FIGURE[objective]
 
     def values(thetas):
         num, den, delay = plant_arrays(family, thetas, F)
@@ -230,14 +252,18 @@ def run_phase(structure: str, make_cost, free_bounds: np.ndarray, logs: list, in
               family: Family, box: Box, F, objective: str, req: Requirements,
               settings: TimeSettings, hka_kw: dict, rng, rounds: int, x0=None,
               progress=None) -> tuple[PhaseResult, np.ndarray]:
-    """HKA against the inner set, then the worst plant over the box; repeat with that plant in
-    the set while it is worse than the set said (at most ``rounds`` times). Returns the best
-    round's result (feasible first, then the smallest worst value) and the final inner set."""
+    """HKA against the inner set (on the smooth surrogate), compass polish on the objective, then
+    the worst plants over the box: of the objective's figure and of each constrained figure
+    (overshoot, residual). Plants worse than the inner set said, or violating a constraint, join
+    the set and the round repeats (at most ``rounds`` rounds). Returns the best round (feasible
+    over the inner set and the box searches first, then the smallest worst value) and the final
+    inner set."""
     figure = FIGURE[objective]
+    limits = [("overshoot", req.max_overshoot)] + (
+        [("residual", req.max_residual)] if req.max_residual is not None else [])
     info, hist, hist_v = [], [], []
     nfev = nit = 0
     best = None
-    res = None
     search = SMOOTH.get(objective, objective)
     for rnd in range(rounds):
         cost = make_cost(inner, objective)
@@ -246,7 +272,7 @@ def run_phase(structure: str, make_cost, free_bounds: np.ndarray, logs: list, in
                   callback=progress, **hka_kw)
         nfev += scost.nfev if scost is not cost else 0
         start = res.x
-        if x0 is not None and scost is not cost:   # polish from the better of the two
+        if x0 is not None:   # polish from the better of the search's result and the start
             f, g = cost(np.vstack([res.x, x0]))
             v = np.maximum(g, 0).sum(axis=1)
             start = x0 if _better(f[1], v[1], f[0], v[0]) else res.x
@@ -261,30 +287,59 @@ def run_phase(structure: str, make_cost, free_bounds: np.ndarray, logs: list, in
         nfev += cost.nfev
         i_in = int(np.argmax(vals))
         inner_worst = float(vals[i_in])
-        wp = worst_plant(params, family, box, F, objective, req, settings,
+        wp = worst_plant(params, family, box, F, figure, req, settings,
                          seed=int(rng.integers(2 ** 31)))
         nfev += wp.n_evaluations
         if wp.value > inner_worst:
             worst, theta = wp.value, wp.theta
         else:
             worst, theta = inner_worst, box.as_dict(inner[i_in])
+        new = []
+        if wp.value > inner_worst * (1 + 1e-3) + 1e-12:
+            new.append(wp.theta)
+        checks = {}
+        for name, limit in limits:
+            wc = worst_plant(params, family, box, F, name, req, settings,
+                             seed=int(rng.integers(2 ** 31)))
+            nfev += wc.n_evaluations
+            checks[name] = {"worst": wc.value, "theta": wc.theta, "limit": limit,
+                            "holds": wc.value <= limit}
+            if wc.value > limit:
+                new.append(wc.theta)
+        box_ok = all(c["holds"] for c in checks.values())
         info.append({"round": rnd + 1, "inner_plants": int(len(inner)), "params": params,
                      "inner_worst": inner_worst, "box_search_worst": wp.value,
-                     "box_search_theta": wp.theta, "feasible_on_inner_set": bool(res.feasible),
-                     "iterations": res.nit, "message": res.message})
-        key = (not res.feasible, res.violation if not res.feasible else worst)
+                     "box_search_theta": wp.theta, "box_search_constraints": checks,
+                     "feasible_on_inner_set": bool(res.feasible), "iterations": res.nit,
+                     "message": res.message})
+        feasible = bool(res.feasible and box_ok)
+        key = (not feasible, res.violation if not res.feasible else (0 if box_ok else 1), worst)
         if best is None or key < best[0]:
-            best = (key, params, res, inner_worst, worst, theta)
-        theta_w = np.array([wp.theta[n] for n in box.names])
-        if wp.value <= inner_worst * (1 + 1e-3) + 1e-12 or \
-                np.any(np.all(np.isclose(inner, theta_w, rtol=1e-9), axis=1)):
-            break  # the inner set holds the worst plant found: the min-max is consistent
-        inner = np.vstack([inner, theta_w])
+            best = (key, params, res, inner_worst, worst, theta, feasible)
+        added = False
+        for th in new:
+            t = np.array([th[n] for n in box.names])
+            if not np.any(np.all(np.isclose(inner, t, rtol=1e-9), axis=1)):
+                inner = np.vstack([inner, t])
+                added = True
+        if not added:
+            break  # the inner set holds the worst plants found: the min-max is consistent
         x0 = res.x
-    _, params, r, inner_worst, worst, theta = best
-    return (PhaseResult(structure, params, bool(r.feasible), float(r.violation),
+    _, params, r, inner_worst, worst, theta, feasible = best
+    return (PhaseResult(structure, params, feasible, float(r.violation),
                         float(inner_worst), float(worst), theta, info, int(nfev), int(nit),
                         hist, hist_v, r.message), inner)
+
+
+def best_start(cost, candidates: list) -> np.ndarray | None:
+    """The best (feasibility first, then cost) of candidate vectors of the search space."""
+    if not candidates:
+        return None
+    X = np.asarray(candidates, float)
+    f, g = cost(X)
+    v = np.maximum(g, 0).sum(axis=1)
+    key = np.lexsort((np.where(v > 0, v, f), v > 0))
+    return X[key[0]]
 
 
 def smallest_ws_norm(nominal: NominalLoops, free_bounds: np.ndarray, logs: list, full,
@@ -294,7 +349,9 @@ def smallest_ws_norm(nominal: NominalLoops, free_bounds: np.ndarray, logs: list,
 
     def cost(Xf):
         ev = nominal(full(Xf))
-        g = np.column_stack([margin_bound - ev["b"], (~ev["stable"]).astype(float)])
+        g = np.column_stack([margin_bound - ev["b"], np.where(
+            ev["stable"], 0.0, 1.0 + np.minimum(np.maximum(nominal.spectral_abscissa(
+                full(Xf)), 0.0) * nominal.time_scale, 1e3))])
         return np.where(ev["stable"], ev["ws"], 1e3), g
 
     res = hka(cost, free_bounds, seed=seed, log_scale=logs, **hka_kw)

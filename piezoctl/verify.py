@@ -1,11 +1,16 @@
-"""Verification over the uncertain family: step responses (delay exact) and b per plant.
+"""Verification over the uncertain family: step responses (delay exact, whole time axis) and b.
 
-For the PID the loop is u = F K e (the shaping filter in series with the PID, as in the paper);
-for the H-infinity design u = K e. Plants: the nominal model, the central plant, every vertex of
-the box and ``n_random`` seeded random plants. For every plant: settling time (band from the
-spec, around the setpoint), overshoot, steady-state error, peak control, and b(G_theta F, K)
-(resp. b(G_theta, K)) with exact closed-loop stability, so the robustness claim is checked plant
-by plant instead of only through the nu-gap inequality.
+For a PID the loop is u = F K e (the shaping filter in series with the PID, as in the paper; u
+is the amplifier voltage); for the H-infinity design u = K e. Plants: the central plant, every
+vertex, a grid of the box, seeded random plants and the worst plants the design stage found.
+The responses come from :mod:`piezoctl.loopsim` (the step halved until two steps agree) and are
+judged over the whole time axis (:mod:`piezoctl.stepfigures`): where the modal envelope at the
+window's end does not yet keep the response inside the settling band, the window is extended
+until it does (up to ``horizon``), so a settling time is never read off a fixed window. Per plant:
+settling time, overshoot, the exact final-value error, the residual after the required settling
+time, the time to settle within the steady-state accuracy, peak control, the least-damped
+closed-loop mode, and b(G_theta F, K) with exact closed-loop stability (the robustness claim
+checked plant by plant, not only through the nu-gap inequality).
 """
 
 from __future__ import annotations
@@ -16,8 +21,9 @@ import numpy as np
 
 from piezoctl.margins import stability_margin
 from piezoctl.problem import Problem
-from piezoctl.simulate import coarsen, simulate_step_converged, step_metrics
+from piezoctl.stepfigures import StepFigures, step_figures
 from piezoctl.system import DelayTF
+from piezoctl.timedesign import Requirements
 
 
 def to_statespace(G: DelayTF):
@@ -36,15 +42,41 @@ def to_statespace(G: DelayTF):
     return S
 
 
-def verification_plants(problem: Problem, n_random: int, seed: int) -> tuple[np.ndarray, list]:
+def as_rational(K) -> DelayTF:
+    """A controller as a rational DelayTF (from a DelayTF or a control.StateSpace/TF)."""
+    if isinstance(K, DelayTF):
+        return K
+    import control
+
+    Kt = control.tf(K)
+    return DelayTF(np.asarray(Kt.num[0][0], float), np.asarray(Kt.den[0][0], float))
+
+
+def verification_plants(problem: Problem, n_random: int, seed: int, grid: int = 0,
+                        extra: list | None = None) -> tuple[np.ndarray, list]:
+    """The central plant, the vertices, a ``grid``^n grid, random plants and ``extra`` (name,
+    theta) pairs (e.g. the worst plants found by a design stage), without duplicates."""
     box = problem.box
-    V = box.vertices()
-    R = box.sample(n_random, np.random.default_rng(seed)) if n_random else np.zeros((0, len(
-        box.names)))
-    thetas = np.vstack([problem.central[None, :], V, R])
-    labels = (["central"] + [f"vertex{i + 1}" for i in range(len(V))]
-              + [f"random{i + 1}" for i in range(len(R))])
-    return thetas, labels
+    rows = [problem.central[None, :], box.vertices()]
+    labels = ["central"] + [f"vertex{i + 1}" for i in range(2 ** len(box.names))]
+    if grid >= 3:
+        G = box.grid(grid)
+        rows.append(G)
+        labels += [f"grid{i + 1}" for i in range(len(G))]
+    R = box.sample(n_random, np.random.default_rng(seed)) if n_random else np.zeros(
+        (0, len(box.names)))
+    rows.append(R)
+    labels += [f"random{i + 1}" for i in range(len(R))]
+    for name, th in extra or []:
+        rows.append(np.asarray(th, float)[None, :])
+        labels.append(name)
+    thetas = np.vstack(rows)
+    keep, seen = [], []
+    for i, th in enumerate(thetas):
+        if not any(np.allclose(th, s, rtol=1e-12, atol=0) for s in seen):
+            keep.append(i)
+            seen.append(th)
+    return thetas[keep], [labels[i] for i in keep]
 
 
 @dataclass
@@ -53,8 +85,11 @@ class DesignVerification:
     labels: list
     thetas: list
     settling_time: list
+    settling_determined: list
     overshoot: list
     steady_state_error: list
+    residual: list
+    accuracy_settling_time: list
     peak_control: list
     b: list
     stable: list
@@ -62,7 +97,11 @@ class DesignVerification:
     worst_settling_time: float
     worst_overshoot: float
     worst_steady_state_error: float
+    worst_residual: float
+    worst_accuracy_settling_time: float
     worst_peak_control: float
+    worst_plants: dict
+    least_damped: dict
     min_b: float
     all_stable: bool
     passes: dict
@@ -80,71 +119,130 @@ class DesignVerification:
                                                                      "y_nominal")}
 
 
-def verify_design(name: str, problem: Problem, K: DelayTF | object, *, F: DelayTF | None,
-                  nominal: DelayTF, thetas: np.ndarray, labels: list, perf, t_final: float,
-                  dt: float) -> DesignVerification:
+def _figures(num, den, delay, C: DelayTF, req: Requirements, t_final: float, dt: float,
+             tol: float, max_halvings: int = 5) -> tuple[StepFigures, dict]:
+    """Step figures with the step halved until the responses at h and h/2 agree within tol."""
+    kw = dict(band=req.band, t_residual=req.settling_time, pade_order=10, keep=True,
+              fine_band=req.steady_state_error)
+    prev = step_figures(num, den, delay, C.num, C.den, t_window=t_final, dt=dt, **kw)
+    diff = np.inf
+    h = dt
+    for k in range(1, max_halvings + 1):
+        h = dt / 2 ** k
+        cur = step_figures(num, den, delay, C.num, C.den, t_window=t_final, dt=h, **kw)
+        stable = cur.spectral_abscissa[0] < 0   # a diverging response never converges
+        diff = max([_difference(c, p, stable[idx]) for (idx, c), (_, p) in
+                    zip(cur.responses, prev.responses)] + [0.0])
+        prev = cur
+        if diff <= tol:
+            return cur, {"dt": cur.responses[0][1].h, "difference": diff, "converged": True,
+                         "halvings": k}
+    return prev, {"dt": prev.responses[0][1].h, "difference": diff, "converged": False,
+                  "halvings": max_halvings}
+
+
+def _difference(fine, coarse, rows) -> float:
+    """max |y_h/2 - y_h| on the grid of h (every other sample of the finer response), over the
+    plants ``rows`` (a boolean mask; the stable loops)."""
+    if not np.any(rows):
+        return 0.0
+    a = fine.y[0, rows, ::2]
+    n = min(a.shape[-1], coarse.y.shape[-1])
+    return float(np.max(np.abs(a[:, :n] - coarse.y[0, rows, :n])))
+
+
+def verify_design(name: str, problem: Problem, K, *, F: DelayTF | None, nominal: DelayTF,
+                  thetas: np.ndarray, labels: list, perf, t_final: float, dt: float,
+                  horizon: float = 2.0, tol: float = 5e-4) -> DesignVerification:
     """Simulate and check one controller over the verification plants.
 
     ``K`` is a rational DelayTF or a control.StateSpace; ``F`` (optional) is applied in series
     (u = F K e). ``nominal`` is simulated with K alone (it already contains the shaping).
     """
-    import control
-
-    if isinstance(K, DelayTF):
-        K_tf, K_ss = K, to_statespace(K)
-    else:
-        K_ss = K
-        Kt = control.tf(K)
-        K_tf = DelayTF(np.asarray(Kt.num[0][0], float), np.asarray(Kt.den[0][0], float))
-    C_ss = control.series(to_statespace(F), K_ss) if F is not None else K_ss
+    req = perf if isinstance(perf, Requirements) else Requirements.from_spec(perf)
+    K_tf = as_rational(K)
+    C = K_tf * F if F is not None else K_tf
     r = problem.family.batch(thetas)
-    nums, dens, delays = list(r.num), list(r.den), list(r.delay)
-    joint = F is None and len(nominal.den) == r.den.shape[1]  # same loop and order: one batch
-    if joint:
-        nums, dens, delays = nums + [nominal.num], dens + [nominal.den], delays + [nominal.delay]
-    resp, acc = simulate_step_converged(nums, dens, delays, C_ss, t_final, dt)
-    if joint:
-        from piezoctl.simulate import StepResponse
-
-        nresp = StepResponse(resp.t, resp.y[-1:], resp.u[-1:], resp.delay_exact)
-        resp = StepResponse(resp.t, resp.y[:-1], resp.u[:-1], resp.delay_exact)
-        nacc = acc
-    else:
-        nresp, nacc = simulate_step_converged([nominal.num], [nominal.den], [nominal.delay],
-                                              K_ss, t_final, dt)
-    met = step_metrics(resp, perf.settling_band)
-    nmet = step_metrics(nresp, perf.settling_band)
-    resp, nresp = coarsen(resp, dt), coarsen(nresp, dt)
+    fig, acc = _figures(r.num, r.den, r.delay, C, req, t_final, dt, tol)
+    horizon_used = t_final
+    if not np.all(fig.settling_determined):
+        need = fig.settling_time[~fig.settling_determined]
+        target = float(np.max(need)) if np.all(np.isfinite(need)) else np.inf
+        horizon_used = min(max(1.2 * target, 2 * t_final), horizon)
+        if horizon_used > t_final:
+            fig = step_figures(r.num, r.den, r.delay, C.num, C.den, band=req.band,
+                               t_window=horizon_used, dt=acc["dt"],
+                               t_residual=req.settling_time, pade_order=10, keep=True,
+                               fine_band=req.steady_state_error)
+    nfig, nacc = _figures(nominal.num[None], nominal.den[None], [nominal.delay], K_tf, req,
+                          t_final, dt, tol)
+    t, y, u = _assemble(fig, len(thetas), t_final, dt)
+    _, yn, _ = _assemble(nfig, 1, t_final, dt)
     bs, stables = [], []
     for th in thetas:
         G = problem.family.member(th)
         m = stability_margin(G * F if F is not None else G, K_tf)
         bs.append(m.b)
         stables.append(m.stable)
-    worst = {"settling": float(np.max(met.settling_time)),
-             "overshoot": float(np.max(met.overshoot)),
-             "sse": float(np.max(met.steady_state_error)),
-             "peak": float(np.max(met.peak_control))}
+    ts, os_ = fig.settling_time[0], fig.overshoot[0]
+    sse, res = fig.final_error[0], fig.residual[0]
+    acc_ts, peak = fig.fine_settling_time[0], fig.peak_control[0]
+    ld = {k: v[0] for k, v in fig.least_damped().items()}
+    zeta = np.where(np.isfinite(ld["damping"]), ld["damping"], np.inf)
+    j = int(np.argmin(zeta))
+    least = {k: float(v[j]) for k, v in ld.items()}
+    least.update({"plant": labels[j], "theta": problem.box.as_dict(thetas[j]),
+                  "envelope_at_settling_time": float(fig.envelope(req.settling_time)[0, j])})
+
+    def worst_of(vals):
+        i = int(np.argmax(vals))
+        return {"value": float(vals[i]), "plant": labels[i],
+                "theta": problem.box.as_dict(thetas[i])}
+
+    worst = {"settling_time": worst_of(ts), "overshoot": worst_of(os_),
+             "residual": worst_of(res), "accuracy_settling_time": worst_of(acc_ts),
+             "peak_control": worst_of(peak)}
     all_stable = bool(all(stables))
-    passes = {"settling_time": worst["settling"] <= perf.settling_time,
-              "overshoot": worst["overshoot"] <= perf.max_overshoot + perf.overshoot_tolerance,
-              "steady_state_error": worst["sse"] <= perf.steady_state_error,
+    passes = {"settling_time": float(ts.max()) <= req.settling_time,
+              "overshoot": float(os_.max()) <= req.max_overshoot,
+              "steady_state_error": float(sse.max()) <= req.steady_state_error,
               "robust_stability": all_stable}
-    nominal_d = {"settling_time": float(nmet.settling_time[0]),
-                 "overshoot": float(nmet.overshoot[0]),
-                 "steady_state_error": float(nmet.steady_state_error[0]),
-                 "peak_control": float(nmet.peak_control[0])}
+    if req.max_residual is not None:
+        passes["residual"] = float(res.max()) <= req.max_residual
+    nominal_d = {"settling_time": float(nfig.settling_time[0, 0]),
+                 "overshoot": float(nfig.overshoot[0, 0]),
+                 "steady_state_error": float(nfig.final_error[0, 0]),
+                 "peak_control": float(nfig.peak_control[0, 0])}
     return DesignVerification(
         name=name, labels=list(labels), thetas=[list(map(float, t)) for t in thetas],
-        settling_time=met.settling_time.tolist(), overshoot=met.overshoot.tolist(),
-        steady_state_error=met.steady_state_error.tolist(),
-        peak_control=met.peak_control.tolist(), b=bs, stable=stables, nominal=nominal_d,
-        worst_settling_time=worst["settling"], worst_overshoot=worst["overshoot"],
-        worst_steady_state_error=worst["sse"], worst_peak_control=worst["peak"],
+        settling_time=ts.tolist(), settling_determined=fig.settling_determined[0].tolist(),
+        overshoot=os_.tolist(), steady_state_error=sse.tolist(), residual=res.tolist(),
+        accuracy_settling_time=acc_ts.tolist(), peak_control=peak.tolist(), b=bs,
+        stable=stables, nominal=nominal_d, worst_settling_time=float(ts.max()),
+        worst_overshoot=float(os_.max()), worst_steady_state_error=float(sse.max()),
+        worst_residual=float(res.max()), worst_accuracy_settling_time=float(acc_ts.max()),
+        worst_peak_control=float(peak.max()), worst_plants=worst, least_damped=least,
         min_b=float(min(bs)), all_stable=all_stable, passes=passes,
-        meets_spec=bool(all(passes.values())), settling_band=perf.settling_band,
-        delay_exact=resp.delay_exact,
-        simulation={"family": acc, "nominal": nacc, "scheme": "exact discretization of the "
-                    "loop, delayed control by cubic Hermite interpolation (whole-step delays) "
-                    "or linear interpolation; step halved until two steps agree"},
-        t=resp.t, y=resp.y, u=resp.u, y_nominal=nresp.y[0])
+        meets_spec=bool(all(passes.values())), settling_band=req.band, delay_exact=True,
+        simulation={"family": acc, "nominal": nacc, "horizon": horizon_used,
+                    "accuracy_band": req.steady_state_error, "residual_after":
+                    req.settling_time,
+                    "scheme": "exact discretization of the loop's rational part, delayed output "
+                              "by cubic Hermite interpolation (whole-step delay); step halved "
+                              "until two steps agree; after the window, the closed-loop modal "
+                              "envelope (roots polished on the exact delay) bounds the response"},
+        t=t, y=y, u=u, y_nominal=yn[0])
+
+
+def _assemble(fig: StepFigures, nP: int, t_final: float, dt: float):
+    """Responses of controller 0 on every plant resampled on a common output grid of step dt
+    (the groups of different delays have different simulation steps)."""
+    t = np.arange(int(np.floor(t_final / dt + 1e-9)) + 1) * dt
+    y = np.zeros((nP, t.size))
+    u = np.zeros((nP, t.size))
+    for idx, R in fig.responses:
+        keep = R.t <= t_final + 1e-12
+        for row, j in enumerate(idx):
+            y[j] = np.interp(t, R.t[keep], R.y[0, row, keep])
+            u[j] = np.interp(t, R.t[keep], R.u[0, row, keep])
+    return t, y, u

@@ -1,0 +1,184 @@
+"""Batched exact-delay loop simulation, closed-loop modes and step figures, against closed forms,
+python-control on high-order Pade models, scipy's expm and control.step_info."""
+
+import control
+import numpy as np
+import pytest
+import scipy.linalg
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
+
+from piezoctl.linalg import expm_batch
+from piezoctl.loopsim import scaled_companion, simulate_loops
+from piezoctl.modes import loop_modes
+from piezoctl.pid import _pid_polys
+from piezoctl.stepfigures import refined_peaks, settling_times, step_figures
+
+T = 2e-4
+PI = (np.array([[3.82, 4905.0]]), np.array([[1.0, 0.0]]))
+
+
+def test_expm_batch_matches_scipy():
+    rng = np.random.default_rng(0)
+    A = rng.standard_normal((40, 9, 9)) * np.array([0.1, 3, 30])[rng.integers(0, 3, 40), None,
+                                                                  None]
+    A[0] = np.diag([-1e6 * 2.5e-5, -600 * 2.5e-5, 0, 1, 2, -3, 4, 5, 6])  # stiff, diagonal
+    E = expm_batch(A)
+    for a, e in zip(A, E):
+        ref = scipy.linalg.expm(a)
+        np.testing.assert_allclose(e, ref, rtol=1e-11, atol=1e-13 * np.abs(ref).max())
+
+
+def test_scaled_companion_realizes_the_transfer_function():
+    num = np.array([[0.0, 410.0, 410.0 * 39850], [1.0, 2.0, 3.0]])
+    den = np.array([[1.0, 57.5, 2.08e7], [2.0, 1.0, 5.0]])
+    A, B, C, D = scaled_companion(num, den)
+    for i, s in enumerate([1j * 4000.0, 0.3 + 2j]):
+        H = C[i] @ np.linalg.solve(s * np.eye(2) - A[i], B[i]) + D[i]
+        assert H == pytest.approx(np.polyval(num[i], s) / np.polyval(den[i], s), rel=1e-12)
+
+
+def test_first_delay_intervals_match_closed_form():
+    # 600/(s+600) e^{-sT} with PI 3.82 + 4905/s: y = 0 on [0, T]; on (T, 2T] the plant sees
+    # u(t - T) = 3.82 + 4905 (t - T) (e = 1 until y moves), so y has a closed form
+    R = simulate_loops([[600.0]], [[1, 600.0]], [T], *PI, 0.001, 1e-5)
+    t, y = R.t, R.y[0, 0]
+    assert np.all(y[t <= T + 1e-12] == 0)
+    sel = (t > T) & (t <= 2 * T + 1e-12)
+    tau = t[sel] - T
+    a = 600.0
+    exact = 3.82 * (1 - np.exp(-a * tau)) + 4905 * (tau - (1 - np.exp(-a * tau)) / a)
+    np.testing.assert_allclose(y[sel], exact, atol=1e-13)
+    # the control is the PI of the constant error before the loop closes: u = 3.82 + 4905 t
+    assert R.u[0, 0, t <= T + 1e-12] == pytest.approx(3.82 + 4905 * t[t <= T + 1e-12],
+                                                      abs=1e-12)
+
+
+def test_fourth_order_convergence():
+    ys = {}
+    for dt in (2e-5, 1e-5, 5e-6):
+        R = simulate_loops([[600.0]], [[1, 600.0]], [T], *PI, 0.01, dt)
+        ys[dt] = R.y[0, 0][::int(round(2e-5 / R.h))]
+    e1 = np.abs(ys[2e-5] - ys[5e-6]).max()
+    e2 = np.abs(ys[1e-5] - ys[5e-6]).max()
+    assert e1 < 1e-7 and 12 < e1 / e2 < 20  # (2^4 - 1) / (1 - 2^-4)... about 17 for order 4
+
+
+def _pade_reference(pn, pd, cn, cd, delay, t, order=10):
+    """python-control: closed loop of P(s) Pade(e^{-sT}) C(s), step response at times t."""
+    qn, qd = control.pade(delay, order)
+    L = control.tf(np.polymul(pn, qn), np.polymul(pd, qd)) * control.tf(cn, cd)
+    cl = control.feedback(L, 1)
+    return control.forced_response(control.ss(cl), t, np.ones_like(t)).outputs
+
+
+@st.composite
+def loops(draw):
+    """A random loop on which a Pade-10 model is accurate to 1e-6: plant of relative degree 2
+    or 3 (a lightly damped pair allowed) with poles below 0.06/T or 0.2/T, a PI or filtered PID."""
+    delay = 10 ** draw(st.floats(-4, -3))
+    order = draw(st.integers(2, 3))
+    top = 0.06 if order == 2 else 0.2          # |p| T: where Pade-10 is accurate enough
+    poles = []
+    while len(poles) < order:
+        wn = 10 ** draw(st.floats(np.log10(0.02), np.log10(top))) / delay
+        if order - len(poles) >= 2 and draw(st.booleans()):
+            z = 10 ** draw(st.floats(-2, -0.3))
+            poles += [complex(-z * wn, wn * np.sqrt(1 - z * z)),
+                      complex(-z * wn, -wn * np.sqrt(1 - z * z))]
+        else:
+            poles.append(complex(-wn, 0))
+    pd = np.real(np.poly(poles))
+    pn = np.array([pd[-1]])                      # unit DC gain, relative degree = order
+    kp = 10 ** draw(st.floats(-1.5, -0.7))
+    ki = kp * 10 ** draw(st.floats(np.log10(0.01), np.log10(0.2))) / delay
+    kd = draw(st.sampled_from([0.0, 0.01 * delay]))
+    tau = delay * 10 ** draw(st.floats(-1, 0.5))
+    return pn, pd, np.array([kp, ki, kd, tau]), delay
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(loops())
+@example((np.array([1.0e4]), np.array([1.0, 200.0, 1.0e4]), np.array([0.3, 30.0, 0.0, 1e-3]),
+          1e-3 / 2))
+def test_batched_step_response_equals_python_control_on_pade10(loop):
+    """The delay exact against python-control's forced_response of the Pade-10 model, at every
+    sample over 60 delays, on loops where Pade-10 is accurate (checked: stable by the modes)."""
+    pn, pd, x, delay = loop
+    cn, cd = _pid_polys(x[None])
+    M = loop_modes(pn[None], pd[None], delay, cn, cd)
+    if not M.spectral_abscissa[0] < 0:
+        return  # an unstable draw has no step response to compare
+    R = simulate_loops(pn[None], pd[None], [delay], cn, cd, 60 * delay, delay / 40)
+    ref = _pade_reference(pn, pd, cn[0], cd[0], delay, R.t)
+    np.testing.assert_allclose(R.y[0, 0], ref, atol=1e-6)
+
+
+def test_batch_equals_one_loop_at_a_time():
+    rng = np.random.default_rng(3)
+    X = np.column_stack([rng.uniform(0.5, 2, 4), rng.uniform(300, 1500, 4), [0, 1e-4, 0, 0],
+                         [1e-3, 1e-4, 1e-3, 1e-3]])
+    cn, cd = _pid_polys(X)
+    pn = np.array([[0.0, 430.0, 430 * 39850.0], [0.0, 370.0, 370 * 39850.0]])
+    pd = np.array([[1.0, 50.0, 2.1e7], [1.0, 65.0, 2.01e7]])
+    R = simulate_loops(pn, pd, [T, T], cn, cd, 0.005, 2.5e-5)
+    for c in range(4):
+        for p in range(2):
+            Ri = simulate_loops(pn[p:p + 1], pd[p:p + 1], [T], cn[c:c + 1], cd[c:c + 1], 0.005,
+                                2.5e-5)
+            np.testing.assert_allclose(R.y[c, p], Ri.y[0, 0], rtol=1e-10, atol=1e-13)
+
+
+def test_modal_tail_matches_the_simulation():
+    """Residues of the exact closed-loop roots reproduce the simulated error after a few
+    delays (an identity between two independent computations), and the envelope bounds it."""
+    pn = np.array([[0.0, 450.0, 450 * 39850.0]])
+    pd = np.array([[1.0, 50.0, 2.01e7]])
+    F = (np.array([1.0, 57.88, 2.0777e7]), np.polymul([450.0, 450 * 39850.0], [0.005 / 3, 1]))
+    pn = np.polymul(pn[0], F[0])[None]
+    pd = np.polymul(pd[0], F[1])[None]
+    cn, cd = _pid_polys(np.array([[1.9, 1240.0, 0.0, 1e-3]]))
+    R = simulate_loops(pn, pd, [T], cn, cd, 0.03, 2.5e-5)
+    M = loop_modes(pn, pd, T, cn, cd)
+    k = R.t > 25 * T
+    e = R.y[0, 0, k] - 1
+    modal = M.modal_error(R.t[k])[0] + M.final_error[0]
+    assert np.max(np.abs(modal - e)) < 1e-6
+    assert np.all(np.abs(e) <= M.envelope(R.t[k])[0] + 1e-6)
+    ld = M.least_damped()
+    assert 4400 < ld["frequency"][0] < 4550 and ld["damping"][0] < 0.005  # the resonance
+
+
+def test_settling_time_matches_control_step_info():
+    R = simulate_loops([[600.0]], [[1, 600.0]], [T], *PI, 0.02, 1e-5)
+    y, t = R.y[0, 0], R.t
+    info = control.step_info(y, t, SettlingTimeThreshold=0.02, yfinal=1.0)
+    ts = settling_times(t, y - 1, 0.02)
+    # step_info reports the sample after the last exit; ours interpolates the crossing
+    assert info["SettlingTime"] - 1e-5 <= ts <= info["SettlingTime"] + 1e-12
+    f = step_figures([[600.0]], [[1, 600.0]], [T], *PI, band=0.02, t_window=0.02, dt=1e-5)
+    assert f.overshoot[0, 0] == pytest.approx(info["Overshoot"], rel=1e-4)
+    assert f.settling_determined[0, 0] and f.final_error[0, 0] == 0.0
+
+
+def test_refined_peaks_find_a_peak_between_samples():
+    t = np.linspace(0, 1, 21)
+    x = np.cos(2 * np.pi * (t - 0.025))  # the peak at t = 0.025 lies between samples
+    assert x.max() < 0.99 and refined_peaks(x)[1] == pytest.approx(1.0, abs=1e-3)
+
+
+def test_envelope_settling_is_an_upper_bound_and_exact_with_a_long_window():
+    """A lightly damped mode ringing near the band: with a short window the settling time is
+    the envelope's bound (not determined); with a window covering the mode it is exact, and
+    the bound is not below it."""
+    pn = np.array([[0.0, 450.0, 450 * 39850.0]])
+    pd = np.array([[1.0, 50.0, 2.01e7]])
+    F = (np.array([1.0, 57.88, 2.0777e7]), np.polymul([450.0, 450 * 39850.0], [0.005 / 3, 1]))
+    pn = np.polymul(pn[0], F[0])[None]
+    pd = np.polymul(pd[0], F[1])[None]
+    cn, cd = _pid_polys(np.array([[1.9, 1240.0, 0.0, 1e-3]]))
+    kw = dict(band=0.005, dt=5e-5)
+    short = step_figures(pn, pd, [T], cn, cd, t_window=0.01, **kw)
+    long = step_figures(pn, pd, [T], cn, cd, t_window=0.6, **kw)
+    assert not short.settling_determined[0, 0] and long.settling_determined[0, 0]
+    assert short.settling_time[0, 0] >= long.settling_time[0, 0] > 0.01
