@@ -1,8 +1,9 @@
 """Write docs/paper-comparison.md: every number of the paper's Section 3 beside what piezoctl
-computes, for the same problem and for the paper's own printed filter, gains and controller.
+computes: problem (9) as printed (specs/paper-problem9.yaml), the paper's own printed filter,
+gains and controller, and the performance PID of the quick start (specs/paper.yaml).
 
-Every number in the document comes from this script's run of piezoctl on specs/paper.yaml (none
-is typed in). Run from the repository root:  python docs/make_paper_comparison.py
+Every number in the document comes from this script's runs of piezoctl (none is typed in).
+Run from the repository root:  python docs/make_paper_comparison.py
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ from piezoctl.nugap import nugap
 from piezoctl.pid import pid_tf
 from piezoctl.system import DelayTF
 
-SPEC = "specs/paper.yaml"
+SPEC = "specs/paper-problem9.yaml"
+QUICK = "specs/paper.yaml"
 
 
 def f(x, d=4):
@@ -33,7 +35,7 @@ def f(x, d=4):
 
 
 def ms(x):
-    return "not settled in 20 ms" if np.isinf(x) else f"{x * 1e3:.3f} ms"
+    return "not settled" if np.isinf(x) else f"{x * 1e3:.3f} ms"
 
 
 def cplx(zs):
@@ -211,16 +213,155 @@ def main():
         f"b >= {f(v['pid']['min_b'], 3)} on every verified plant.",
         "8. **Simulating the H-infinity loop needs care.** The controller has poles near "
         "1e6 rad/s and a lightly damped pair near 5e4 rad/s; a fixed 10 µs step with linear "
-        "interpolation of the delayed control shows a spurious 4.6 krad/s oscillation of 10 % "
-        "amplitude. piezoctl discretizes the loop exactly, interpolates the delayed control by "
-        "cubic Hermite polynomials and halves the step until two steps agree "
+        "interpolation of the delayed signal shows a spurious 4.6 krad/s oscillation of 10 % "
+        "amplitude. piezoctl discretizes the loop's rational part exactly, interpolates the "
+        "delayed output by cubic Hermite polynomials (exactly on the second delay interval) "
+        "and halves the step until two steps agree "
         f"(here {f(v['hinf']['simulation']['family']['dt'], 3)} s, difference "
         f"{f(v['hinf']['simulation']['family']['difference'], 2)}).",
         "9. **Experimental results (2.56 ms measured).** Not reproducible without the setup.",
         "",
     ]
+    lines += performance_section()
     Path("docs/paper-comparison.md").write_text("\n".join(lines), encoding="utf-8")
     print("wrote docs/paper-comparison.md")
+
+
+def performance_section() -> list[str]:
+    """The quick start's performance PID (PI and PID phases verified on the same dense set),
+    the ||W1 S|| bound relaxed, and the residual ringing against the 0.1 % requirement."""
+    from piezoctl.pidperf import design_pid_performance
+    from piezoctl.timedesign import Requirements
+    from piezoctl.verify import verify_design
+
+    out = Path(tempfile.mkdtemp(prefix="paper-quick-"))
+    res, code = pipeline.run_design(QUICK, out=out, quiet=True, plots=False)
+    ctx = pipeline.open_context(QUICK, out=out)
+    p, s = ctx.problem, ctx.spec
+    pd = pipeline.read_artifact(ctx, "pid")
+    vd = pipeline.read_artifact(ctx, "verify")
+    sh = pipeline.read_artifact(ctx, "shape")
+    F = p.filter(sh["params"])
+    vp, v9, vh = vd["pid"], vd["pid_problem9"], vd["hinf"]
+    labels, thetas = vp["labels"], np.array(vp["thetas"])
+    common = dict(thetas=thetas, labels=labels, perf=s.performance, t_final=s.verify.t_final,
+                  dt=s.verify.dt, horizon=s.verify.horizon)
+
+    def verified(params):
+        return verify_design("x", p, pid_tf(*(params[n] for n in ("kp", "ki", "kd", "tau"))),
+                             F=F, nominal=p.nominal, **common)
+
+    phases = {k: (ph, verified(ph["params"])) for k, ph in pd["phases"].items()}
+    req = Requirements.from_spec(s.performance)
+    bound = pd["margin_bound"]
+    kw = dict(seed=s.seed, settings=None, starts=[pd["problem9"]["params"]],
+              design_margin=s.pid.design_margin)
+    relaxed = design_pid_performance(p.nominal, p.W1, p.family, p.box, F, dict(s.pid.bounds),
+                                     bound, req, ws_bound="relaxed", ws_slack=0.1, **kw)
+    vr = verified(relaxed.params)
+    residual_req = Requirements(req.settling_time, req.band, req.max_overshoot,
+                                req.steady_state_error, 0.005)
+    quiet = design_pid_performance(p.nominal, p.W1, p.family, p.box, F, dict(s.pid.bounds),
+                                   bound, residual_req, ws_bound="off", **kw)
+    ld = vp["least_damped"]
+
+    def params_(d):
+        return ", ".join(f"{k}={f(d[k], 5)}" for k in ("kp", "ki", "kd", "tau"))
+
+    rows = [
+        "## The performance PID (the quick start, `specs/paper.yaml`)",
+        "",
+        f"`piezoctl design {QUICK}` (exit {code}) keeps the paper's family, nominal model, "
+        "shaping filter family, weight and search domain, and designs the PID for what problem "
+        "(9) was meant to achieve (Section 2.4: settling time, steady-state error, no overshoot) "
+        "over the whole shaped family: `pid.objective: worst_settling` minimizes the worst-case "
+        "2 % settling time over the box (inner set of vertices, centre and interior samples, "
+        "worst plants of the box added by search), with b(G, K) >= the computed worst-case "
+        "nu-gap of the shaped family (the robust-stability guarantee the paper's argument rests "
+        "on), stability of every evaluated plant checked with the exact delay, overshoot within "
+        "the settling band and the steady-state error bounded over the family. Verification: "
+        f"{len(labels)} plants (centre, vertices, a 3^3 grid, 20 random plants and the worst "
+        "plant found by the design), delay exact, judged over the whole time axis.",
+        "",
+        "| quantity | paper | piezoctl |",
+        "|---|---|---|",
+        f"| margin bound b(G, K) >= | 0.4 | {f(bound, 6)} (`auto`: the worst nu-gap of G F) |",
+        f"| PID chosen ({pd['structure']}) | Kp=3.82, Ki=4905, Kd~0 | {params_(pd['params'])} |",
+        f"| b(G, K) / ‖W1 S‖∞ | >= 0.4 / <= 1 | {f(pd['b'], 5)} / {f(pd['ws_norm'], 5)} "
+        "(`ws_bound: off`, see 3 below) |",
+    ]
+    for k, (ph, vv) in phases.items():
+        rows.append(f"| {k} phase: gains; worst settling / overshoot over the verified family "
+                    f"| - | {params_(ph['params'])}; {ms(vv.worst_settling_time)} / "
+                    f"{f(vv.worst_overshoot, 3)} % |")
+    rows += [
+        f"| worst settling time over the family (performance PID) | < 3 ms | "
+        f"{ms(vp['worst_settling_time'])} (plant {vp['worst_plants']['settling_time']['plant']})"
+        " |",
+        f"| worst overshoot over the family | none | {f(vp['worst_overshoot'], 4)} % (band: "
+        f"{f(100 * vd['settling_band'], 3)} %) |",
+        f"| worst final error over the family | <= 0.1 % | "
+        f"{f(vp['worst_steady_state_error'], 3)} (integral action) |",
+        f"| worst residual after {f(s.performance.settling_time * 1e3, 3)} ms (ringing) | - | "
+        f"{f(100 * vp['worst_residual'], 3)} % |",
+        f"| worst time to stay within 0.1 % | - | "
+        f"{ms(vp['worst_accuracy_settling_time'])} |",
+        f"| least-damped closed-loop mode over the family | - | {f(ld['frequency'], 5)} rad/s, "
+        f"damping {f(ld['damping'], 3)}, decay time {f(ld['decay_time'] * 1e3, 4)} ms, at "
+        f"{ld['plant']} |",
+        f"| problem (9) PID (same run, bound {f(bound, 4)}): worst settling | - | "
+        f"{ms(v9['worst_settling_time'])} |",
+        f"| H-infinity (same run): worst settling / overshoot | about 6.5 ms | "
+        f"{ms(vh['worst_settling_time'])} / {f(vh['worst_overshoot'], 3)} % |",
+        f"| performance PID with ‖W1 S‖∞ <= 1.1 x the smallest attainable "
+        f"({f(relaxed.ws_bound['smallest_attainable'], 4)}) | - | "
+        f"{params_(relaxed.params)}: worst settling {ms(vr.worst_settling_time)}, "
+        f"‖W1 S‖∞ {f(relaxed.ws_norm, 4)} |",
+        f"| performance PID with a residual <= 0.5 % after 5 ms | - | "
+        f"{'feasible' if quiet.feasible else 'infeasible'}: {params_(quiet.params)}, worst "
+        f"residual {f(100 * quiet.worst['residual'], 3)} %, worst settling "
+        f"{ms(quiet.worst['settling_time'])} (inner set) |",
+        "",
+        "### Notes on the performance design",
+        "",
+        "1. **The paper's < 3 ms is reached** by a PI of the same structure through the same "
+        f"shaping filter: {ms(vp['worst_settling_time'])} worst case over the verified family, "
+        f"with b = {f(pd['b'], 4)} >= the worst nu-gap {f(bound, 4)} (so every plant within that "
+        "nu-gap of the nominal is stabilized), every verified plant stable with the exact delay, "
+        "and no overshoot beyond the band. The paper's own gains (eq. 14) do not do it (section "
+        "above); the problem (9) PID is about three times slower.",
+        "2. **\"No overshoot\" is read as an overshoot within the settling band** "
+        "(`performance.max_overshoot: band`): an excursion above the setpoint that stays inside "
+        "the 2 % band cannot be told apart from settling ripple, and requiring exactly zero "
+        "would forbid every response that crosses the setpoint. A strict 0 % is one spec value "
+        "away (`max_overshoot: 0`); it makes the design slower.",
+        "3. **‖W1 S‖∞.** `ws_bound: 1` (the paper) is structurally infeasible (section above). "
+        "The performance design requires the time-domain figures directly, so the quick start "
+        f"turns the proxy off and reports ‖W1 S‖∞ = {f(pd['ws_norm'], 4)}. With `relaxed` "
+        "(1.1 x the smallest value HKA attains with the PID under the same margin bound) the "
+        f"design settles in {ms(vr.worst_settling_time)}: the weight then costs speed.",
+        "4. **The derivative does not buy speed under b >= bound.** b(G, K) <= 1/sqrt(1 + "
+        "|K(j inf)|^2) caps the high-frequency gain Kp + Kd/tau; the PID phase starts from the "
+        "PI optimum and its best design " + (
+            "keeps Kd negligible" if pd["structure"] == "PI" else "differs little") +
+        f" (PI {ms(phases['PI'][1].worst_settling_time)} against PID "
+        f"{ms(phases['PID'][1].worst_settling_time)} on the verified family; "
+        "`python benchmarks/bench_pid.py` repeats both with HKA and differential_evolution).",
+        "5. **Ringing and the 0.1 % requirement.** On off-nominal plants the filter's zeros do "
+        "not cancel the resonance: the least-damped closed-loop mode "
+        f"({f(ld['frequency'], 5)} rad/s, damping {f(ld['damping'], 3)}) decays with a time "
+        f"constant of {f(ld['decay_time'] * 1e3, 4)} ms and leaves "
+        f"{f(100 * vp['worst_residual'], 3)} % of ringing after 5 ms (inside the 2 % band, so "
+        "the settling time is unaffected: the response never leaves the band again, which the "
+        "modal envelope proves beyond the simulated window). The final error is exactly 0 "
+        "(integral action), so the paper's 0.1 % holds as a steady-state requirement; read as "
+        "\"within 0.1 % after 5 ms\" it does not: the family's worst plant stays outside 0.1 % "
+        f"until {ms(vp['worst_accuracy_settling_time'])}. `performance.max_residual` turns the "
+        "ringing into a constraint; at 0.5 % after 5 ms the search reports the result in the "
+        "last row of the table.",
+        "",
+    ]
+    return rows
 
 
 if __name__ == "__main__":

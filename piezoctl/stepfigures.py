@@ -81,7 +81,7 @@ def refined_peaks(x: np.ndarray) -> np.ndarray:
     a, b, c = x[..., :-2], x[..., 1:-1], x[..., 2:]
     curv = a - 2 * b + c
     is_peak = (b >= a) & (b >= c) & (curv < 0)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         top = b - (c - a) ** 2 / (8 * curv)
     out = x.copy()
     out[..., 1:-1] = np.where(is_peak, np.maximum(b, top), b)

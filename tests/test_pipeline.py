@@ -22,35 +22,62 @@ def paper_run(tmp_path_factory):
 
 def test_design_exit_code_and_json_on_stdout(paper_run):
     p, out = paper_run
-    assert p.returncode == 1, p.stderr  # the paper's problem (9) is infeasible: spec not met
+    assert p.returncode == 0, p.stderr  # the quick start deploys: the spec is met
     doc = json.loads(p.stdout)
     assert doc == json.loads((out / "results.json").read_text())
     for key in ("seed", "versions", "spec_hash", "meets_spec"):
         assert key in doc
-    assert doc["meets_spec"] is False and "infeasible" in doc["meets_spec_reason"]
-    assert set(doc["pid"]["params"]) == {"kp", "ki", "kd", "tau"}
+    assert doc["meets_spec"] is True
+    pid = doc["pid"]
+    assert set(pid["params"]) == {"kp", "ki", "kd", "tau"} and pid["objective"] == \
+        "worst_settling"
+    for key in ("b", "ws_norm", "feasible", "constraints", "worst", "least_damped"):
+        assert key in pid
+    for name, c in pid["constraints"].items():
+        assert {"required", "value", "holds"} <= set(c), name
+    assert pid["feasible"] is True and pid["b"] >= pid["margin_bound"]
+    assert pid["margin_bound"] == doc["shaping"]["worst_nugap"]   # margin_bound: auto
+    # problem (9) as printed is solved beside it and is infeasible (Bode integral)
+    assert pid["problem9"]["feasible"] is False
     for key in ("worst_nugap", "params"):
         assert key in doc["shaping"]
     assert doc["hinf"]["gamma"] > 1
-    for d in ("pid", "hinf"):
-        assert doc["verify"][d]["worst_settling_time"] > 0
-        assert "worst_overshoot" in doc["verify"][d]
-    assert doc["pid"]["feasible"] is False and doc["pid"]["structural_reason"]
+    for d in ("pid", "pid_problem9", "hinf"):
+        v = doc["verify"][d]
+        assert v["worst_settling_time"] > 0 and "worst_overshoot" in v
+        assert v["worst_plants"]["settling_time"]["plant"]
+    v = doc["verify"]["pid"]
+    assert v["worst_settling_time"] <= 5e-3 and v["meets_spec"]
+    # faster than problem (9)'s PI and than the full-order H-infinity controller
+    assert v["worst_settling_time"] < doc["verify"]["pid_problem9"]["worst_settling_time"]
+    assert v["worst_settling_time"] < doc["verify"]["hinf"]["worst_settling_time"]
 
 
 def test_design_writes_every_output_atomically(paper_run):
     _, out = paper_run
     names = {f.name for f in out.iterdir()}
     for f in ("nugap.json", "shaping.json", "pid.json", "hinf.json", "verify.json",
-              "results.json", "step_pid.csv", "step_hinf.csv", "chordal_worst.csv",
-              "hka_shape.csv", "hka_pid.csv", "step_pid.png", "step_pid.svg", "step_hinf.png",
-              "bode_shaped.svg", "chordal_worst.png", "hka_convergence.png"):
+              "results.json", "step_pid.csv", "step_pid_problem9.csv", "step_hinf.csv",
+              "chordal_worst.csv", "hka_shape.csv", "hka_pid.csv", "step_pid.png",
+              "step_pid.svg", "step_hinf.png", "step_worst_all.png", "bode_shaped.svg",
+              "chordal_worst.png", "hka_convergence.png"):
         assert f in names, f
     assert not [n for n in names if n.startswith(".")]  # no temporary files left behind
     header = (out / "step_pid.csv").read_text().splitlines()[0].split(",")
-    assert header[:3] == ["time_s", "nominal", "central"] and len(header) == 2 + 1 + 8 + 20
+    labels = json.loads((out / "verify.json").read_text())["pid"]["labels"]
+    assert header == ["time_s", "nominal"] + labels and labels[0] == "central"
     doc = json.loads((out / "results.json").read_text())
     assert sorted(doc["files"]) == sorted(names)
+
+
+def test_plotted_chordal_curve_reaches_the_reported_worst_nugap(paper_run):
+    """The chordal-distance CSV (and its plot) is on the grid of the reported number, with the
+    refined peak, so the curve's maximum is the reported worst-case nu-gap."""
+    _, out = paper_run
+    data = [line.split(",") for line in (out / "chordal_worst.csv").read_text().splitlines()[1:]]
+    peak = max(float(k) for _, k in data)
+    worst = json.loads((out / "shaping.json").read_text())["worst_nugap"]
+    assert peak == pytest.approx(worst, abs=1e-6)
 
 
 def test_stage_by_stage_matches_design(paper_run, tmp_path):
@@ -68,13 +95,23 @@ def test_stage_by_stage_matches_design(paper_run, tmp_path):
 
 def test_upstream_missing_or_stale_is_an_input_error(tmp_path):
     out = tmp_path / "x"
-    p = run("verify", "specs/paper.yaml", "--out", out)
+    spec = "specs/paper-problem9.yaml"   # margin bound a number: pid needs no upstream stage
+    p = run("verify", spec, "--out", out)
     assert p.returncode == 2 and "pid.json" in p.stderr and "not found" in p.stderr
-    assert run("shape", "specs/paper.yaml", "--out", out).returncode == 0
-    p = run("pid", "specs/paper.yaml", "--out", out, "--seed", "7")
-    assert p.returncode == 0  # margin bound given as a number in the spec: shape not needed
-    p = run("verify", "specs/paper.yaml", "--out", out)
+    assert run("shape", spec, "--out", out).returncode == 0
+    p = run("pid", spec, "--out", out, "--seed", "7")
+    assert p.returncode in (0, 1) and "Traceback" not in p.stderr
+    p = run("verify", spec, "--out", out)
     assert p.returncode == 2 and "another spec or seed" in p.stderr
+
+
+def test_problem9_spec_is_infeasible_and_says_why(tmp_path):
+    p = run("design", "specs/paper-problem9.yaml", "--out", tmp_path, "--no-plots", "--json")
+    assert p.returncode == 1, p.stderr
+    doc = json.loads(p.stdout)
+    assert doc["pid"]["objective"] == "spectral_abscissa" and doc["pid"]["feasible"] is False
+    assert "Bode" in doc["pid"]["structural_reason"] and not doc["meets_spec"]
+    assert "pid_problem9" not in doc["verify"]   # the design itself is problem (9)
 
 
 def test_member_spec_meets_its_spec(tmp_path):

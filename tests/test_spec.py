@@ -65,10 +65,14 @@ def test_missing_file():
 
 
 def test_paper_spec_loads_with_paper_values():
-    s, _ = load_spec("specs/paper.yaml")
+    s, _ = load_spec("specs/paper-problem9.yaml")
     assert s.plant.parameters == {"k": (370, 450), "a0": (2.01e7, 2.15e7), "a1": (50, 65)}
     assert s.shaping.compare == {"kappa": 444.67, "alpha0": 2.026e7, "alpha1": 64.8}
     assert s.pid.margin_bound == 0.4 and s.pid.hka.n_samples == 50
+    assert s.pid.objective == "spectral_abscissa"
+    q, _ = load_spec("specs/paper.yaml")   # the quick start: same family, performance PID
+    assert q.plant == s.plant and q.shaping == s.shaping and q.pid.objective == "worst_settling"
+    assert q.performance.max_overshoot == "band" and q.pid.ws_bound == "off"
 
 
 def test_schema_command_prints_json_schema():
