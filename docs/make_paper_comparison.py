@@ -305,7 +305,9 @@ def performance_section() -> list[str]:
         f"| worst residual after {f(s.performance.settling_time * 1e3, 3)} ms (ringing) | - | "
         f"{f(100 * vp['worst_residual'], 3)} % |",
         f"| worst time to stay within 0.1 % | - | "
-        f"{ms(vp['worst_accuracy_settling_time'])} |",
+        + ("" if vp["accuracy_settling_determined"] else "at most ")
+        + f"{ms(vp['worst_accuracy_settling_time'])}"
+        + ("" if vp["accuracy_settling_determined"] else " (modal envelope bound)") + " |",
         f"| least-damped closed-loop mode over the family | - | {f(ld['frequency'], 5)} rad/s, "
         f"damping {f(ld['damping'], 3)}, decay time {f(ld['decay_time'] * 1e3, 4)} ms, at "
         f"{ld['plant']} |",

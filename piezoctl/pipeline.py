@@ -502,7 +502,8 @@ def combine(ctx: Context, docs: dict) -> dict:
     else:
         res["hinf"] = None
     keys = ("worst_settling_time", "worst_overshoot", "worst_steady_state_error",
-            "worst_residual", "worst_accuracy_settling_time", "worst_peak_control",
+            "worst_residual", "worst_accuracy_settling_time", "accuracy_settling_determined",
+            "worst_peak_control",
             "worst_plants", "least_damped", "min_b", "all_stable", "meets_spec", "passes",
             "nominal")
     res["verify"] = {k: {kk: v[kk] for kk in keys} for k, v in ver.items() if isinstance(v, dict)}

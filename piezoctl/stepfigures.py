@@ -49,6 +49,7 @@ class StepFigures:
     t_residual: float
     fine_band: float | None = None
     fine_settling_time: np.ndarray | None = None   # settling time for ``fine_band``
+    fine_settling_determined: np.ndarray | None = None
     responses: list | None = None     # [(plant indices, LoopResponses)] per delay group
     modes: list | None = None         # [(plant indices, LoopModes)]
 
@@ -156,6 +157,7 @@ def step_figures(plant_num, plant_den, delays, ctrl_num, ctrl_den, *, band: floa
                "peak_control", "spectral_abscissa", "envelope_end", "mismatch",
                "fine_settling_time")}
     det = np.empty((nC, nP), bool)
+    fdet = np.empty((nC, nP), bool)
     resp, mods = [], []
     for d, idx in groups.items():
         idx = np.asarray(idx)
@@ -170,11 +172,14 @@ def step_figures(plant_num, plant_den, delays, ctrl_num, ctrl_den, *, band: floa
         for k, v in g.items():
             if k == "settling_determined":
                 det[:, idx] = v
+            elif k == "fine_settling_determined":
+                fdet[:, idx] = v
             else:
                 fields[k][:, idx] = v
     fine = fields.pop("fine_settling_time")
     return StepFigures(settling_determined=det, band=band, t_window=t_window, t_residual=t_res,
                        fine_band=fine_band, fine_settling_time=fine if fine_band else None,
+                       fine_settling_determined=fdet if fine_band else None,
                        responses=resp if keep else None, modes=mods if keep else None, **fields)
 
 
@@ -192,8 +197,8 @@ def _group_figures(R: LoopResponses, M: LoopModes, band: float, r: float, t_res:
     extra = mismatch + np.abs(final)                                 # relative
     A_end = np.where(sa < 0, M.envelope([t_end])[:, 0] / abs(r) + extra, np.inf)
     ts, determined = _settling(t, err, band, A_end, sa, M, extra, r)
-    fine = (_settling(t, err, fine_band, A_end, sa, M, extra, r)[0] if fine_band
-            else np.full(len(err), np.nan))
+    fine, fdet = (_settling(t, err, fine_band, A_end, sa, M, extra, r) if fine_band
+                  else (np.full(len(err), np.nan), np.zeros(len(err), bool)))
     over = np.maximum(0.0, np.max(refined_peaks(err), axis=1)) * 100.0
     over = np.maximum(over, np.where(determined, 0.0, A_end * 100.0))
     k_res = np.searchsorted(t, t_res)
@@ -213,7 +218,8 @@ def _group_figures(R: LoopResponses, M: LoopModes, band: float, r: float, t_res:
             "residual": residual.reshape(shape), "iae": iae.reshape(shape),
             "itae": itae.reshape(shape), "peak_control": peak.reshape(shape),
             "spectral_abscissa": sa.reshape(shape), "envelope_end": A_end.reshape(shape),
-            "mismatch": mismatch.reshape(shape), "fine_settling_time": fine.reshape(shape)}
+            "mismatch": mismatch.reshape(shape), "fine_settling_time": fine.reshape(shape),
+            "fine_settling_determined": fdet.reshape(shape)}
 
 
 def _settling(t, err, band, A_end, sa, M: LoopModes, extra, r):

@@ -99,6 +99,7 @@ class DesignVerification:
     worst_steady_state_error: float
     worst_residual: float
     worst_accuracy_settling_time: float
+    accuracy_settling_determined: bool
     worst_peak_control: float
     worst_plants: dict
     least_damped: dict
@@ -221,6 +222,7 @@ def verify_design(name: str, problem: Problem, K, *, F: DelayTF | None, nominal:
         stable=stables, nominal=nominal_d, worst_settling_time=float(ts.max()),
         worst_overshoot=float(os_.max()), worst_steady_state_error=float(sse.max()),
         worst_residual=float(res.max()), worst_accuracy_settling_time=float(acc_ts.max()),
+        accuracy_settling_determined=bool(fig.fine_settling_determined[0].all()),
         worst_peak_control=float(peak.max()), worst_plants=worst, least_damped=least,
         min_b=float(min(bs)), all_stable=all_stable, passes=passes,
         meets_spec=bool(all(passes.values())), settling_band=req.band, delay_exact=True,
