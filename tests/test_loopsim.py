@@ -129,15 +129,20 @@ def test_batch_equals_one_loop_at_a_time():
             np.testing.assert_allclose(R.y[c, p], Ri.y[0, 0], rtol=1e-10, atol=1e-13)
 
 
+def _ringing_vertex_loop():
+    """The vertex k = 450, a1 = 50, a0 = 2.01e7 through a shaping filter near the optimum, with
+    a fast PI: a closed-loop pair near 4.47 krad/s with damping about 0.0013 (issue 11)."""
+    F = (np.array([1.0, 57.88, 2.0777e7]), np.polymul([450.0, 450 * 39850.0], [0.005 / 3, 1]))
+    pn = np.polymul([450.0, 450 * 39850.0], F[0])[None]
+    pd = np.polymul([1.0, 50.0, 2.01e7], F[1])[None]
+    cn, cd = _pid_polys(np.array([[1.9, 1240.0, 0.0, 1e-3]]))
+    return pn, pd, cn, cd
+
+
 def test_modal_tail_matches_the_simulation():
     """Residues of the exact closed-loop roots reproduce the simulated error after a few
     delays (an identity between two independent computations), and the envelope bounds it."""
-    pn = np.array([[0.0, 450.0, 450 * 39850.0]])
-    pd = np.array([[1.0, 50.0, 2.01e7]])
-    F = (np.array([1.0, 57.88, 2.0777e7]), np.polymul([450.0, 450 * 39850.0], [0.005 / 3, 1]))
-    pn = np.polymul(pn[0], F[0])[None]
-    pd = np.polymul(pd[0], F[1])[None]
-    cn, cd = _pid_polys(np.array([[1.9, 1240.0, 0.0, 1e-3]]))
+    pn, pd, cn, cd = _ringing_vertex_loop()
     R = simulate_loops(pn, pd, [T], cn, cd, 0.03, 2.5e-5)
     M = loop_modes(pn, pd, T, cn, cd)
     k = R.t > 25 * T
@@ -171,12 +176,7 @@ def test_envelope_settling_is_an_upper_bound_and_exact_with_a_long_window():
     """A lightly damped mode ringing near the band: with a short window the settling time is
     the envelope's bound (not determined); with a window covering the mode it is exact, and
     the bound is not below it."""
-    pn = np.array([[0.0, 450.0, 450 * 39850.0]])
-    pd = np.array([[1.0, 50.0, 2.01e7]])
-    F = (np.array([1.0, 57.88, 2.0777e7]), np.polymul([450.0, 450 * 39850.0], [0.005 / 3, 1]))
-    pn = np.polymul(pn[0], F[0])[None]
-    pd = np.polymul(pd[0], F[1])[None]
-    cn, cd = _pid_polys(np.array([[1.9, 1240.0, 0.0, 1e-3]]))
+    pn, pd, cn, cd = _ringing_vertex_loop()
     kw = dict(band=0.005, dt=5e-5)
     short = step_figures(pn, pd, [T], cn, cd, t_window=0.01, **kw)
     long = step_figures(pn, pd, [T], cn, cd, t_window=0.6, **kw)
