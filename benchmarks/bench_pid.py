@@ -5,7 +5,8 @@ responses against a per-plant python-control loop.
    centre, the 8 vertices and 4 seeded interior plants of the box; shaped family G F with the
    shape stage's filter), subject to b(G_nominal, K) >= the shaped family's worst nu-gap,
    overshoot within the band, steady-state error and stability of every plant (the cost of
-   piezoctl.timedesign.TimeCost, feasibility first). piezoctl's search (HKA on the smooth
+   piezoctl.timedesign.TimeCost, feasibility first; band and bounds tightened by
+   pid.design_margin as in the stage). piezoctl's search (HKA on the smooth
    worst-case ITAE, then compass polish on the settling time) against differential_evolution
    on the settling time directly (penalty 1 + violation for infeasible points, vectorized),
    with the same number of candidate evaluations; PI (kp, ki) and PID (kp, ki, kd, tau). Both
@@ -45,7 +46,8 @@ def setup():
     F = p.filter(sh.params)
     rng = np.random.default_rng(0)
     inner = np.vstack([p.box.center[None], p.box.vertices(), p.box.sample(4, rng)])
-    req = Requirements.from_spec(spec.performance)
+    # the stage's objective: the requirements tightened by pid.design_margin (both searches)
+    req = Requirements.from_spec(spec.performance).tightened(spec.pid.design_margin)
     return spec, p, F, inner, req, sh.worst_nugap
 
 
