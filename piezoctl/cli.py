@@ -258,6 +258,19 @@ def _summary(res: dict):
                                         f"overshoot {v['worst_overshoot']:.3f} %, "
                                         f"min b {v['min_b']:.4f}, "
                                         f"{'meets' if v['meets_spec'] else 'fails'} spec"))
+    im = res.get("implementation")
+    if im:  # issue 9: the sampled loops
+        for k, v in im["designs"].items():
+            sv = v["sampled"]
+            rows.append((f"sampled {k} @ {im['sample_rate']:g} Hz",
+                         f"settling {float(sv['worst_settling_time']) * 1e3:.3f} ms, overshoot "
+                         f"{float(sv['worst_overshoot']):.3f} %, peak "
+                         f"{float(sv['worst_peak_voltage']):.4g} V, min b "
+                         f"{float(sv['min_b']):.4f}, {'meets' if v['meets_spec'] else 'fails'} "
+                         f"spec"))
+        low = im["lowest_rate_meeting_spec"].get(im["primary"])
+        rows.append((f"lowest swept rate ({im['primary']})",
+                     f"{low:g} Hz" if low is not None else "none meets the spec"))
     rows.append(("meets spec", _fmt(res["meets_spec"]) + ("" if res["meets_spec"] else
                                                           f" ({res['meets_spec_reason']})")))
     _table(f"design {res['name']}", rows)
@@ -378,3 +391,122 @@ def main():  # console-script entry point
 
 if __name__ == "__main__":  # pragma: no cover
     main()
+
+
+# --- implementation on the board (issue 9) -----------------------------------------------------
+def _parse_rates(text: Optional[str]):
+    """'5000,10000,20000' or a range 'START:STOP:N' (N rates, geometric, whole Hz)."""
+    from piezoctl.errors import InputError
+
+    if text is None:
+        return None
+    try:
+        if ":" in text:
+            a, b, n = text.split(":")
+            a, b, n = float(a), float(b), int(n)
+            if not (0 < a < b and n >= 2):
+                raise ValueError
+            import numpy as np
+
+            return [float(round(x)) for x in np.geomspace(a, b, n)]
+        rates = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise InputError(f"--rates: expected comma-separated rates in Hz (5000,10000,20000) or "
+                         f"a range START:STOP:N with 0 < START < STOP, N >= 2; got {text!r}"
+                         ) from None
+    if not rates or any(r <= 0 for r in rates):
+        raise InputError(f"--rates: every rate must be a number > 0 Hz; got {text!r}")
+    return rates
+
+
+@app.command()
+@guarded
+def implement(spec: Path = typer.Argument(..., help="Design spec (YAML) with an "
+                                                    "`implementation` section."),
+              out: Optional[Path] = OUT_OPT, seed: Optional[int] = SEED_OPT,
+              json_out: bool = JSON_OPT,
+              rates: Optional[str] = typer.Option(None, "--rates", help="Sweep these sampling "
+                                                  "rates (Hz): 5000,10000,20000,40000 or a "
+                                                  "range START:STOP:N."),
+              no_plots: bool = typer.Option(False, "--no-plots", help="Skip the figures.")):
+    """Sampled-data verification at the board's rate and a rate sweep -> implementation.json;
+    exit 1 if the primary design's sampled loop does not meet the spec."""
+    from piezoctl import pipeline
+
+    doc = pipeline.run_implement(spec, out=out, seed=seed, quiet=json_out,
+                                 plots=False if no_plots else None, rates=_parse_rates(rates))
+    if json_out:
+        _emit_json(doc)
+    else:
+        _implementation_tables(doc)
+    raise typer.Exit(0 if doc["meets_spec"] else 1)
+
+
+def _implementation_tables(doc: dict):
+    from rich.table import Table
+
+    st = doc["settings"]
+    t = Table(title=f"sampled loop at {st['sample_rate']:g} Hz ({st['method']}, "
+                    f"{st['precision']}, computation delay {st['computation_delay']:g}) "
+                    f"beside the continuous verification", title_justify="left")
+    for c in ("design", "settling [ms]", "overshoot [%]", "ss error", "peak [V]", "min b",
+              "stable", "meets spec"):
+        t.add_column(c)
+
+    def ms(x):
+        return f"{float(x) * 1e3:.3f}"
+
+    for name, d in doc["designs"].items():
+        s, c = d["sampled"], d["continuous"] or {}
+
+        def pair(key, f):
+            return f(s[key]) + (f" ({f(c[key])})" if key in c else "")
+
+        t.add_row(name, pair("worst_settling_time", ms),
+                  pair("worst_overshoot", lambda x: f"{float(x):.3f}"),
+                  pair("worst_steady_state_error", lambda x: f"{float(x):.2e}"),
+                  pair("worst_peak_voltage", lambda x: f"{float(x):.4g}"),
+                  pair("min_b", lambda x: f"{float(x):.4f}"),
+                  "yes" if s["all_stable"] else "NO", "yes" if d["meets_spec"] else "no")
+    _stderr().print(t)
+    _stderr().print("(continuous figures in parentheses)")
+    sw = doc["sweep"]
+    t = Table(title="rate sweep: worst settling time [ms] (meets spec)", title_justify="left")
+    t.add_column("rate [Hz]")
+    for name in sw["designs"]:
+        t.add_column(name)
+    for i, r in enumerate(sw["rates"]):
+        row = [f"{r:g}"]
+        for name, d in sw["designs"].items():
+            f = d["figures"][i]
+            row.append(f"{float(f['worst_settling_time']) * 1e3:.3f}"
+                       + ("" if f["all_stable"] else " unstable")
+                       + (" ✓" if f["meets_spec"] else " ✗"))
+        t.add_row(*row)
+    t.add_row("lowest meeting", *[(f"{d['lowest_rate_meeting_spec']:g}"
+                                   if d["lowest_rate_meeting_spec"] is not None else "none")
+                                  for d in sw["designs"].values()])
+    _stderr().print(t)
+
+
+@app.command("export")
+@guarded
+def export_cmd(spec: Path = typer.Argument(..., help="Design spec (YAML) with an "
+                                                     "`implementation` section."),
+               out: Optional[Path] = OUT_OPT, seed: Optional[int] = SEED_OPT,
+               json_out: bool = JSON_OPT,
+               fmt: str = typer.Option("json,c,csv", "--format",
+                                       help="Comma-separated: json (export.json), c (C99 "
+                                            "header per design), csv (coefficients, reference "
+                                            "vectors)."),
+               design: List[str] = typer.Option([], "--design", help="Export only this design "
+                                                "(repeatable; default: all).")):
+    """Controller coefficients (float64 and the implementation's precision), a C99 header with
+    a step() function and reference vectors, written into --out."""
+    from piezoctl import pipeline
+
+    formats = [f.strip() for f in fmt.split(",") if f.strip()]
+    doc = pipeline.run_export(spec, out=out, seed=seed, quiet=json_out, formats=formats,
+                              designs=design or None)
+    if json_out:
+        _emit_json(doc)

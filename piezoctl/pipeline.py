@@ -387,6 +387,12 @@ def run_design(spec_path, out=None, seed=None, quiet=False, plots=None) -> tuple
         final.unlink()  # an interrupted run must not leave an old, complete-looking result
     s = ctx.spec
     docs = {}
+    if s.implementation is not None and s.plant.identified != "identify":
+        from piezoctl.implement import implementation_checks
+
+        problems = implementation_checks(s, ctx.problem)  # fail before the design, not after
+        if problems:
+            raise InputError("; ".join(problems))
 
     def all_stages():
         if s.identify is not None:
@@ -398,6 +404,8 @@ def run_design(spec_path, out=None, seed=None, quiet=False, plots=None) -> tuple
         if s.hinf.enabled:
             docs["hinf"] = stage_hinf(ctx)
         docs["verify"] = stage_verify(ctx)
+        if s.implementation is not None:
+            docs["implement"] = stage_implement(ctx)
 
     _with_progress(ctx, all_stages)
     files = [ctx.out / ARTIFACT[k] for k in docs] + ctx.extra_files + write_tables(ctx, docs)
@@ -457,6 +465,17 @@ def combine(ctx: Context, docs: dict) -> dict:
                   + ([] if ver["pid"]["meets_spec"] else
                      ["verification: " + ", ".join(k for k, ok in ver["pid"]["passes"].items()
                                                    if not ok) + " not met"])))
+    res["implementation"] = None
+    if "implement" in docs:  # issue 9: the sampled loop of the primary design joins meets_spec
+        from piezoctl.implement import summary
+
+        res["implementation"], ok, why = summary(docs["implement"])
+        if not ok:
+            res["meets_spec_reason"] = ("; ".join([res["meets_spec_reason"], why])
+                                        if not res["meets_spec"] else why)
+            res["meets_spec"] = False
+        elif res["meets_spec"]:
+            res["meets_spec_reason"] += "; " + why
     return res
 
 
@@ -497,3 +516,36 @@ def write_tables(ctx: Context, docs: dict) -> list[Path]:
             files.append(atomic_write_csv(out / f"hka_{stage}.csv", hdr, cols))
     return files
 
+
+
+# --- implementation on the board (issue 9): sampled-data verification, rate sweep, export -------
+ARTIFACT.update({"implement": "implementation.json", "export": "export.json"})
+
+
+def stage_implement(ctx: Context, rates=None) -> dict:
+    """Sampled-data verification of the designs at the board's rate (piezoctl.implement)."""
+    from piezoctl.implement import stage_implement as run
+
+    return run(ctx, rates)
+
+
+def stage_export(ctx: Context, formats=("json", "c", "csv"), designs=None) -> dict:
+    """Coefficients, C99 header and reference vectors (piezoctl.export)."""
+    from piezoctl.export import stage_export as run
+
+    return run(ctx, formats, designs)
+
+
+STAGE_FUNCS.update({"implement": stage_implement, "export": stage_export})
+
+
+def run_implement(spec_path, out=None, seed=None, quiet=False, plots=None, rates=None) -> dict:
+    ctx = open_context(spec_path, out, seed, quiet)
+    ctx.plots = plots
+    return _with_progress(ctx, lambda: stage_implement(ctx, rates))
+
+
+def run_export(spec_path, out=None, seed=None, quiet=False, formats=("json", "c", "csv"),
+               designs=None) -> dict:
+    ctx = open_context(spec_path, out, seed, quiet)
+    return _with_progress(ctx, lambda: stage_export(ctx, formats, designs))

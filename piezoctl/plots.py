@@ -115,3 +115,85 @@ def plot_identify(out: Path, res) -> list[Path]:
         files += _save(fig, out, f"identify_{f.name}")
         plt.close(fig)
     return files
+
+
+def plot_implementation(ctx, res, designs) -> list[Path]:
+    """Per design: the continuous and the sampled worst-case step responses (output and control
+    voltage), and the worst settling time against the sampling rate."""
+    from piezoctl.implement import continuous_responses
+    from piezoctl.pipeline import read_artifact
+
+    plt = _plt()
+    out = ctx.out
+    files: list[Path] = []
+    perf = ctx.spec.performance
+    impl = ctx.spec.implementation
+    ref = impl.reference
+    ver = read_artifact(ctx, "verify")
+    thetas = np.array(res.thetas)
+    by_name = {d.name: d for d in designs}
+    for name, fig in res.figures.items():
+        r = fig.response
+        i_s = int(np.argmax(fig.settling_time))
+        cont_ts = ver.get(name, {}).get("settling_time")
+        i_c = int(np.argmax([float(x) for x in cont_ts])) if cont_ts else i_s
+        idx = sorted({i_c, i_s})
+        v = (ctx.verify_objects or {}).get(name)
+        if v is not None and list(v.labels) == list(res.labels):  # same run: reuse
+            cr = type("R", (), {"t": v.t, "y": v.y[idx], "u": v.u[idx]})
+        else:
+            cr = continuous_responses(by_name[name], ctx.problem, thetas[idx],
+                                      ctx.spec.verify.t_final, ctx.spec.verify.dt)
+        f, (ax1, ax2) = plt.subplots(2, 1, figsize=(9, 6), sharex=True,
+                                     gridspec_kw={"height_ratios": [3, 2]})
+        for j, i in enumerate(idx):
+            lab = res.labels[i]
+            tag = "continuous worst" if i == i_c else "continuous"
+            ax1.plot(cr.t * 1e3, cr.y[j] * ref, lw=1.0, ls="-" if i == i_c else ":",
+                     color="C0", label=f"{tag} ({lab})")
+            ax2.plot(cr.t * 1e3, cr.u[j] * ref, lw=1.0, ls="-" if i == i_c else ":",
+                     color="C0")
+        ax1.plot(r.t_dense * 1e3, r.y_dense[i_s], lw=1.0, color="C3",
+                 label=f"sampled worst ({res.labels[i_s]}), {fig.rate:g} Hz")
+        ax2.step(r.t * 1e3 + impl.computation_delay / fig.rate * 1e3, r.u[i_s], where="post",
+                 lw=0.9, color="C3")
+        ax1.axhspan(ref * (1 - perf.settling_band), ref * (1 + perf.settling_band), color="0.9")
+        ax1.axvline(perf.settling_time * 1e3, color="k", ls="--", lw=0.8)
+        if impl.u_limits:
+            for lim in impl.u_limits:
+                ax2.axhline(lim, color="0.5", ls="--", lw=0.8)
+        ts = (f"settling {fig.worst_settling_time * 1e3:.3f} ms"
+              if np.isfinite(fig.worst_settling_time) else "not settled")
+        ax1.set_title(f"{name}: sampled {ts} ({impl.method}, {impl.precision}, computation "
+                      f"delay {impl.computation_delay:g})", fontsize=10)
+        ax1.set_ylabel("output (plant units)")
+        ax2.set_ylabel("DAC voltage")
+        ax2.set_xlabel("time [ms]")
+        ax1.legend(fontsize=8)
+        for ax in (ax1, ax2):
+            ax.grid(alpha=0.3)
+        files += _save(f, out, f"implementation_{name}")
+        plt.close(f)
+    rates = np.array(res.sweep["rates"])
+    if rates.size:
+        f, ax = plt.subplots(figsize=(7, 4))
+        top = None
+        for name, sw in res.sweep["designs"].items():
+            ts = np.array([float(row["worst_settling_time"]) for row in sw["figures"]]) * 1e3
+            ax.semilogx(rates, np.where(np.isfinite(ts), ts, np.nan), "o-", label=name)
+            bad = ~np.isfinite(ts)
+            if bad.any():
+                top = top or ctx.spec.verify.t_final * 1e3
+                ax.plot(rates[bad], np.full(bad.sum(), top), "x", color="k")
+        ax.axhline(perf.settling_time * 1e3, color="r", ls="--", lw=0.8, label="required")
+        ax.set_xticks(rates)
+        ax.set_xticklabels([f"{r:g}" for r in rates])
+        ax.minorticks_off()
+        ax.set_xlabel("sampling rate [Hz]")
+        ax.set_ylabel("worst settling time [ms]")
+        ax.set_title("sampled loop against the rate (x: not settled / unstable)")
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3, which="both")
+        files += _save(f, out, "rate_sweep")
+        plt.close(f)
+    return files

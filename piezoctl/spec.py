@@ -252,6 +252,66 @@ class VerifySpec(_Model):
                                               "fractional steps, both exact in the scheme)")
 
 
+class ImplementationSpec(_Model):
+    """The controller on the board (issue 9): rate, discretization, delays, amplifier, precision."""
+
+    sample_rate: float = Field(..., gt=0, description="Hz (paper: 20 kHz)")
+    method: Literal["tustin", "tustin_prewarp", "zoh", "matched"] = Field(
+        "tustin", description="discretization of F and K: tustin, tustin_prewarp (give "
+                              "prewarp_frequency), zoh, matched (pole-zero)")
+    prewarp_frequency: Optional[float] = Field(None, gt=0, description="rad/s, for "
+                                                "tustin_prewarp")
+    computation_delay: float = Field(1.0, ge=0, description="samples between the ADC sample "
+                                     "and the DAC update (default 1: the output computed from "
+                                     "y[k] is written at the next tick)")
+    u_limits: Optional[Bounds] = Field(None, description="amplifier range [low, high] in the "
+                                       "plant's input units (V); none: no saturation")
+    anti_windup: Literal["clamp", "back_calculation"] = Field(
+        "clamp", description="clamp: the integrator's state is held at the saturated output; "
+                             "back_calculation: it tracks it with back_calculation_gain")
+    back_calculation_gain: Optional[float] = Field(None, gt=0, description="1/T_t, 1/s "
+                                                   "(Astrom-Hagglund: T_t ~ Ti for a PI)")
+    precision: Literal["float32", "float64"] = Field("float32", description="coefficients "
+                                                     "and arithmetic on the board")
+    reference: float = Field(1.0, description="reference step amplitude in the plant's output "
+                                              "units (paper's experiment: 20 um)")
+    rates: Optional[list[float]] = Field(None, description="rates of the sweep, Hz (default: "
+                                         "sample_rate only; `implement --rates` overrides)")
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        problems = implementation_section_problems(self)
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
+
+
+def implementation_section_problems(impl: "ImplementationSpec") -> list[str]:
+    """Checks of the `implementation` section on its own (the semantic checks against the plant
+    family are :func:`piezoctl.implement.implementation_checks`)."""
+    out = []
+    nyq = 3.141592653589793 * impl.sample_rate
+    if impl.method == "tustin_prewarp":
+        if impl.prewarp_frequency is None:
+            out.append("method tustin_prewarp needs prewarp_frequency (rad/s)")
+        elif impl.prewarp_frequency >= nyq:
+            out.append(f"prewarp_frequency {impl.prewarp_frequency:g} rad/s must be below the "
+                       f"Nyquist frequency pi*sample_rate = {nyq:.6g} rad/s")
+    elif impl.prewarp_frequency is not None:
+        out.append(f"prewarp_frequency is only used by method tustin_prewarp (method is "
+                   f"{impl.method})")
+    if impl.anti_windup == "back_calculation" and impl.back_calculation_gain is None:
+        out.append("anti_windup back_calculation needs back_calculation_gain (1/T_t, 1/s)")
+    if impl.u_limits is not None and not impl.u_limits[0] < impl.u_limits[1]:
+        out.append(f"u_limits: expected [low, high] with low < high, got "
+                   f"[{impl.u_limits[0]:g}, {impl.u_limits[1]:g}]")
+    if impl.reference == 0:
+        out.append("reference: the step amplitude must not be 0")
+    if impl.rates is not None and any(r <= 0 for r in impl.rates):
+        out.append("rates: every rate must be > 0 Hz")
+    return out
+
+
 class OutputSpec(_Model):
     dir: Optional[str] = Field(None, description="default results/<spec name>/")
     plots: bool = True
@@ -272,6 +332,7 @@ class Spec(_Model):
     hinf: HinfSpec = HinfSpec()
     performance: PerformanceSpec = PerformanceSpec()
     verify: VerifySpec = VerifySpec()
+    implementation: Optional[ImplementationSpec] = None
     output: OutputSpec = OutputSpec()
 
 

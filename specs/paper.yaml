@@ -53,3 +53,15 @@ verify:
   n_random: 20
   t_final: 0.02
   dt: 1.0e-5
+
+implementation:              # Section 3.3: the controller ran on a DSP board at 20 kHz
+  sample_rate: 20000         # Hz
+  method: matched            # pole-zero matching keeps F's zeros on the plant's resonance
+                             # (tustin moves them by 20 rad/s; zoh and tustin prewarped at
+                             # 39850 rad/s move them by about 1600 and 2400 rad/s)
+  computation_delay: 1       # samples (not in the paper: output written at the next tick)
+  u_limits: [-150, 150]      # V (not in the paper: a usual bimorph amplifier range)
+  anti_windup: clamp
+  precision: float32
+  reference: 20.0            # um: "a step reference of 20 um" (Section 3.3)
+  rates: [5000, 10000, 20000, 40000]   # the rate sweep
