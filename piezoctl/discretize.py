@@ -88,19 +88,25 @@ def continuous_zpk(C) -> tuple[np.ndarray, np.ndarray, float]:
             raise InputError("a controller block with a delay cannot be discretized as sections")
         z, p, k = tf2zpk(C.num, C.den)
         return np.asarray(z, complex), np.asarray(p, complex), float(np.real(k))
-    # state space: poles = eig(A), transmission zeros (python-control, SLICOT AB08ND when
-    # present; better conditioned than the roots of ss2tf's numerator), gain from the response
+    return ss_zpk(np.asarray(C.A, float), np.asarray(C.B, float), np.asarray(C.C, float),
+                  np.asarray(C.D, float))
+
+
+def ss_zpk(A, B, C, D, discrete: bool = False) -> tuple[np.ndarray, np.ndarray, float]:
+    """Zeros, poles, gain of a SISO state space: poles = eig(A), transmission zeros from
+    python-control (SLICOT AB08ND when present; better conditioned than the roots of ss2tf's
+    numerator, which scipy's ss2zpk takes), the gain from the response at one point."""
     import control
 
-    A, B, Cm, D = (np.asarray(C.A, float), np.asarray(C.B, float), np.asarray(C.C, float),
-                   np.asarray(C.D, float))
-    p = np.linalg.eigvals(A).astype(complex) if A.size else np.zeros(0, complex)
-    z = np.asarray(control.ss(A, B, Cm, D).zeros(), complex) if A.size else np.zeros(0, complex)
+    if A.size == 0:
+        return np.zeros(0, complex), np.zeros(0, complex), float(D.ravel()[0])
+    p = np.linalg.eigvals(A).astype(complex)
+    z = np.asarray(control.ss(A, B, C, D, True if discrete else 0).zeros(), complex)
     z = z[np.isfinite(z)]
-    s0 = 1j * max(1.0, float(np.max(np.abs(np.concatenate([p, z, [1.0]])))))
-    val = (Cm @ np.linalg.solve(s0 * np.eye(A.shape[0]) - A, B) + D)[0, 0] if A.size else D[0, 0]
-    k = val * np.prod(s0 - p) / np.prod(s0 - z)
-    return z, p, float(np.real(k))
+    r = max(1.0, float(np.max(np.abs(np.concatenate([p, z])))))
+    s0 = (2.0 * r + 1.0) if discrete else 2j * r
+    val = (C @ np.linalg.solve(s0 * np.eye(A.shape[0]) - A, B) + D)[0, 0]
+    return z, p, float(np.real(val * np.prod(s0 - p) / np.prod(s0 - z)))
 
 
 def _is_zero(r: np.ndarray, scale: float) -> np.ndarray:
@@ -123,7 +129,7 @@ def _matched(z, p, k, h: float) -> tuple[np.ndarray, np.ndarray, float]:
 
 def discretize_block(C, dt: float, method: str, prewarp: float | None = None) -> DiscreteZPK:
     """One continuous controller block (DelayTF or StateSpace) -> its discrete zpk."""
-    from scipy.signal import bilinear_zpk, cont2discrete, ss2zpk, tf2ss
+    from scipy.signal import bilinear_zpk, cont2discrete, tf2ss
 
     if method not in METHODS:
         raise InputError(f"unknown discretization method {method!r}: expected one of "
@@ -149,7 +155,7 @@ def discretize_block(C, dt: float, method: str, prewarp: float | None = None) ->
             return DiscreteZPK(np.zeros(0, complex), np.zeros(0, complex), float(D.ravel()[0]),
                                dt)
         Ad, Bd, Cd, Dd, _ = cont2discrete((A, B, Cm, D), dt, method="zoh")
-        zd, pd, kd = ss2zpk(Ad, Bd, Cd, Dd)
+        zd, pd, kd = ss_zpk(Ad, Bd, Cd, Dd, discrete=True)
     else:
         zd, pd, kd = _matched(z, p, k, dt)
     zd, pd = _clean_roots(np.asarray(zd, complex)), _clean_roots(np.asarray(pd, complex))
@@ -342,11 +348,23 @@ def implement_controller(name: str, K, F: DelayTF | None, dt: float, method: str
 
 
 def _sections(zeros, poles, gain) -> np.ndarray:
+    """``zpk2sos`` sections of gain prod(z - zeros)/prod(z - poles), relative degree kept.
+
+    zpk2sos pads missing zeros at the origin, which multiplies the filter by z^r (a time
+    advance of r samples for relative degree r): each padded zero is taken out again by
+    shifting a section's numerator one step (b0 + b1 z^-1 -> b0 z^-1 + b1 z^-2).
+    """
     from scipy.signal import zpk2sos
 
     if len(poles) == 0 and len(zeros) == 0:
         return np.array([[gain, 0.0, 0.0, 1.0, 0.0, 0.0]])
-    return np.asarray(zpk2sos(zeros, poles, gain, pairing="nearest"), float)
+    sos = np.array(zpk2sos(zeros, poles, gain, pairing="nearest"), float)
+    r = len(poles) - len(zeros)
+    while r > 0:
+        i = next(i for i in range(len(sos) - 1, -1, -1) if sos[i, 2] == 0 and sos[i, 0] != 0)
+        sos[i, :3] = [0.0, sos[i, 0], sos[i, 1]]
+        r -= 1
+    return sos
 
 
 def sos_zpk(sos: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:

@@ -491,3 +491,37 @@ def continuous_responses(design: Design, problem, thetas: np.ndarray, t_final: f
     if d > 0:
         dt = d / np.ceil(d / dt - 1e-9)  # whole steps per delay: the fourth-order scheme
     return simulate_step(list(r.num), list(r.den), list(r.delay), C_ss, t_final, dt)
+
+
+
+
+def summary(doc: dict) -> tuple[dict, bool, str]:
+    """results.json's `implementation` block from implementation.json, whether the primary
+    design's sampled loop meets the spec, and the reason in words."""
+    keys = ("worst_settling_time", "worst_overshoot", "worst_steady_state_error",
+            "worst_peak_voltage", "min_b", "all_stable", "max_spectral_radius", "saturated",
+            "passes", "meets_spec")
+    st = doc["settings"]
+    block = {"sample_rate": st["sample_rate"], "method": st["method"],
+             "precision": st["precision"], "computation_delay": st["computation_delay"],
+             "u_limits": st["u_limits"], "reference": st["reference"],
+             "primary": doc["primary"], "meets_spec": doc["meets_spec"],
+             "designs": {n: {"sampled": {k: d["sampled"][k] for k in keys},
+                             "continuous": d["continuous"],
+                             "precision_within_bounds": d["precision"]["within_bounds"],
+                             "meets_spec": d["meets_spec"]}
+                         for n, d in doc["designs"].items()},
+             "rates": doc["sweep"]["rates"],
+             "lowest_rate_meeting_spec": {n: d["lowest_rate_meeting_spec"]
+                                          for n, d in doc["sweep"]["designs"].items()}}
+    pd = doc["designs"][doc["primary"]]
+    ok = bool(doc["meets_spec"])
+    if ok:
+        why = f"the sampled loop of {doc['primary']} at {st['sample_rate']:g} Hz meets the spec"
+    else:
+        failed = [k for k, v in pd["sampled"]["passes"].items() if not v]
+        if not pd["precision"]["within_bounds"]:
+            failed.append(f"{st['precision']} within the stated bounds of float64")
+        why = (f"implementation at {st['sample_rate']:g} Hz: {', '.join(failed)} not met by "
+               f"{doc['primary']}")
+    return block, ok, why
