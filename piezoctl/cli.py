@@ -446,33 +446,27 @@ def _implementation_tables(doc: dict):
     from rich.table import Table
 
     st = doc["settings"]
-    t = Table(title=f"sampled loop at {st['sample_rate']:g} Hz ({st['method']}, "
-                    f"{st['precision']}, computation delay {st['computation_delay']:g}) "
-                    f"beside the continuous verification", title_justify="left")
-    for c in ("design", "settling [ms]", "overshoot [%]", "ss error", "peak [V]", "min b",
-              "stable", "meets spec"):
+    t = Table(title=f"sampled at {st['sample_rate']:g} Hz ({st['method']}, {st['precision']}, "
+                    f"computation delay {st['computation_delay']:g}) and continuous",
+              title_justify="left")
+    for c in ("design", "loop", "ts ms", "OS %", "ss err", "peak", "min b", "stable", "meets"):
         t.add_column(c)
-
-    def ms(x):
-        return f"{float(x) * 1e3:.3f}"
-
     for name, d in doc["designs"].items():
-        s, c = d["sampled"], d["continuous"] or {}
-
-        def pair(key, f):
-            return f(s[key]) + (f" ({f(c[key])})" if key in c else "")
-
-        t.add_row(name, pair("worst_settling_time", ms),
-                  pair("worst_overshoot", lambda x: f"{float(x):.3f}"),
-                  pair("worst_steady_state_error", lambda x: f"{float(x):.2e}"),
-                  pair("worst_peak_voltage", lambda x: f"{float(x):.4g}"),
-                  pair("min_b", lambda x: f"{float(x):.4f}"),
-                  "yes" if s["all_stable"] else "NO", "yes" if d["meets_spec"] else "no")
+        for loop, f in (("sampled", d["sampled"]), ("continuous", d["continuous"])):
+            if not f:
+                continue
+            t.add_row(name if loop == "sampled" else "", loop[:4],
+                      f"{float(f['worst_settling_time']) * 1e3:.3f}",
+                      f"{float(f['worst_overshoot']):.3f}",
+                      f"{float(f['worst_steady_state_error']):.1e}",
+                      f"{float(f['worst_peak_voltage']):.4g}", f"{float(f['min_b']):.4f}",
+                      "yes" if f["all_stable"] else "NO",
+                      "yes" if (d["meets_spec"] if loop == "sampled" else f["meets_spec"])
+                      else "no")
     _stderr().print(t)
-    _stderr().print("(continuous figures in parentheses)")
     sw = doc["sweep"]
-    t = Table(title="rate sweep: worst settling time [ms] (meets spec)", title_justify="left")
-    t.add_column("rate [Hz]")
+    t = Table(title="rate sweep: worst settling time in ms (meets spec)", title_justify="left")
+    t.add_column("rate Hz")
     for name in sw["designs"]:
         t.add_column(name)
     for i, r in enumerate(sw["rates"]):

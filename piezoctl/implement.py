@@ -411,9 +411,12 @@ def stage_implement(ctx, rates=None) -> dict:
     if impl is None:
         raise InputError(f"{ctx.path}: the spec has no `implementation` section")
     p = ctx.problem
+    thetas, labels = verification_plants(p, s.verify.n_random, ctx.seed)
+    msgs = implementation_checks(s, p, thetas, labels)  # before reading any artifact
+    if msgs:
+        raise InputError("; ".join(msgs))
     designs = implemented_designs(ctx)
     ver = read_artifact(ctx, "verify")
-    thetas, labels = verification_plants(p, s.verify.n_random, ctx.seed)
     rates = rates if rates else impl.rates
     cb = _progress_cb(ctx, "implement: sampled loops")
     res = implement_designs(p, designs, impl, s.performance, thetas, labels,

@@ -109,3 +109,41 @@ def test_interrupted_design_leaves_no_complete_looking_result(tmp_path, monkeypa
     assert not (tmp_path / "results.json").exists()
     assert (tmp_path / "nugap.json").is_file()  # the stages that finished are kept
     assert not [f for f in tmp_path.iterdir() if f.name.startswith(".")]
+
+
+def test_design_reports_the_sampled_loop_and_meets_spec_covers_it(paper_run):
+    """specs/paper.yaml has an implementation section: results.json carries the sampled figures
+    at 20 kHz beside the continuous ones, and meets_spec includes the sampled loop."""
+    _, out = paper_run
+    doc = json.loads((out / "results.json").read_text())
+    im = doc["implementation"]
+    assert im["sample_rate"] == 20000 and im["primary"] == "pid"
+    imp = json.loads((out / "implementation.json").read_text())
+    assert im["meets_spec"] == imp["meets_spec"] == imp["designs"]["pid"]["meets_spec"]
+    for name in ("pid", "pid_compare", "hinf", "hinf_compare"):
+        d = im["designs"][name]
+        assert d["continuous"]["worst_settling_time"] == doc["verify"][name][
+            "worst_settling_time"]
+        assert float(d["sampled"]["worst_settling_time"]) > 0
+    assert im["rates"] == [5000.0, 10000.0, 20000.0, 40000.0]
+    if not im["meets_spec"]:
+        assert doc["meets_spec"] is False and "implementation at 20000 Hz" in \
+            doc["meets_spec_reason"]
+    for f in ("implementation.json", "rate_sweep.csv", "rate_sweep.png", "sampled_step_pid.csv",
+              "implementation_hinf.png"):
+        assert f in doc["files"]
+
+
+def test_member_design_that_fails_when_sampled_does_not_meet_its_spec(tmp_path):
+    """The member design meets its spec in continuous time (test above) with b = 0.08; sampled
+    at 20 kHz with one sample of computation delay it overshoots, so the design exits 1."""
+    spec = tmp_path / "member-impl.yaml"
+    spec.write_text(Path("specs/member.yaml").read_text().replace("n_random: 10", "n_random: 2")
+                    + "\nimplementation:\n  sample_rate: 20000\n  method: matched\n"
+                      "  u_limits: [-150, 150]\n  reference: 20.0\n")
+    p = run("design", spec, "--out", tmp_path / "o", "--no-plots", "--json")
+    doc = json.loads(p.stdout)
+    assert doc["verify"]["pid"]["meets_spec"] is True and doc["pid"]["feasible"] is True
+    assert doc["implementation"]["designs"]["pid"]["meets_spec"] is False
+    assert p.returncode == 1 and doc["meets_spec"] is False
+    assert doc["meets_spec_reason"].startswith("implementation at 20000 Hz: ")

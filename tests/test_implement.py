@@ -1,0 +1,180 @@
+"""The implementation stage end to end: `piezoctl implement` (figures, rate sweep, files),
+`piezoctl export`, bad input (exit 2), and the sampled loop approaching the continuous one.
+
+The controllers are injected as stage artifacts instead of being designed (no HKA here): the
+paper's PI of eq. (14) with the paper's printed filter as `pid`, and kp = 2, ki = 2500 as
+`pid_compare`; verify.json comes from the verify stage itself.
+"""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+SPEC = """\
+name: quick
+seed: 5
+plant:
+  family: "k*(s+39850)/(s^2+a1*s+a0)*exp(-0.0002*s)"
+  parameters: {k: [370, 450], a0: [2.01e7, 2.15e7], a1: [50, 65]}
+nominal:
+  expression: "exp(-0.0002*s)/((0.005/3)*s+1)"
+shaping:
+  family: "(s^2+alpha1*s+alpha0)/(kappa*(s+39850)*((0.005/3)*s+1))"
+  parameters: {kappa: [370, 450], alpha0: [2.01e7, 2.15e7], alpha1: [50, 65]}
+weight:
+  W1: "(s+628)/(s+0.628)"
+pid:
+  compare: {kp: 2.0, ki: 2500, kd: 0, tau: 1.0e-6}
+hinf:
+  enabled: false
+performance: {settling_time: 5.0e-3, max_overshoot: 5.0}
+verify: {n_random: 2, t_final: 0.02, dt: 1.0e-5}
+implementation:
+  sample_rate: 20000
+  method: matched
+  u_limits: [-150, 150]
+  reference: 20.0
+"""
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", "piezoctl", *map(str, args)],
+                          capture_output=True, text=True, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    from piezoctl import pipeline
+
+    d = tmp_path_factory.mktemp("impl")
+    spec = d / "quick.yaml"
+    spec.write_text(SPEC)
+    out = d / "out"
+    ctx = pipeline.open_context(spec, out=out, quiet=True)
+    out.mkdir()
+    pipeline.write_artifact(ctx, "shape", {"params": {"kappa": 444.67, "alpha0": 2.026e7,
+                                                      "alpha1": 64.8}})
+    pipeline.write_artifact(ctx, "pid", {"params": {"kp": 3.82, "ki": 4905.0, "kd": 0.0,
+                                                    "tau": 1e-6}})
+    pipeline.run_stage("verify", spec, out=out, quiet=True)
+    p = run("implement", spec, "--out", out, "--json", "--rates", "5000:40000:4")
+    return spec, out, p
+
+
+def test_implement_reports_sampled_beside_continuous_and_sweeps(quick):
+    spec, out, p = quick
+    doc = json.loads(p.stdout)
+    assert doc == {k: v for k, v in json.loads((out / "implementation.json").read_text()).items()
+                   if k not in ("stage", "provenance")}
+    assert p.returncode == (0 if doc["meets_spec"] else 1)
+    assert doc["sweep"]["rates"] == [5000.0, 10000.0, 20000.0, 40000.0]
+    ver = json.loads((out / "verify.json").read_text())
+    for name in ("pid", "pid_compare"):
+        d = doc["designs"][name]
+        s, c = d["sampled"], d["continuous"]
+        assert c["worst_settling_time"] == ver[name]["worst_settling_time"]
+        assert c["worst_peak_voltage"] == pytest.approx(20.0 * ver[name]["worst_peak_control"])
+        assert len(s["settling_time"]) == len(doc["plants"]["labels"]) == 11
+        assert s["all_stable"] == all(r < 1 for r in s["spectral_radius"])
+        assert s["worst_peak_voltage"] <= 150.0
+        pr = d["precision"]
+        assert pr["precision"] == "float32" and pr["sections_inside_unit_circle"]
+        assert pr["within_bounds"], pr["differences"]
+        row = doc["sweep"]["designs"][name]["figures"][2]
+        assert row["rate"] == 20000.0 and row["worst_settling_time"] == s["worst_settling_time"]
+    # the paper's printed design rings at 20 kHz and is unstable at 5 kHz; the lowest rate is
+    # the lowest one from which on every swept rate meets the spec
+    sw = doc["sweep"]["designs"]["pid"]
+    assert sw["figures"][0]["all_stable"] is False and sw["figures"][0]["min_b"] == 0.0
+    for name, sw in doc["sweep"]["designs"].items():
+        ok, low = sw["meets_spec"], sw["lowest_rate_meeting_spec"]
+        assert (low is None) == (not ok[-1])
+        if low is not None:
+            i = doc["sweep"]["rates"].index(low)
+            assert all(ok[i:]) and (i == 0 or not ok[i - 1])
+    for f in ("sampled_step_pid.csv", "sampled_control_pid.csv", "rate_sweep.csv",
+              "implementation_pid.png", "implementation_pid_compare.svg", "rate_sweep.png"):
+        assert (out / f).is_file(), f
+    hdr = (out / "sampled_step_pid.csv").read_text().splitlines()[0].split(",")
+    assert hdr[:2] == ["time_s", "central"] and len(hdr) == 12
+
+
+def test_export_writes_header_csv_json(quick):
+    spec, out, _ = quick
+    p = run("export", spec, "--out", out, "--json", "--design", "pid")
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(p.stdout)
+    assert list(doc["designs"]) == ["pid"]
+    d = doc["designs"]["pid"]
+    assert d["precision"] == "float32" and d["sample_rate"] == 20000.0
+    assert np.allclose(np.float32(d["sections"]), d["sections_implemented"], rtol=0, atol=0)
+    for f in ("piezoctl_pid.h", "coefficients_pid.csv", "reference_pid.csv", "export.json"):
+        assert (out / f).is_file(), f
+    assert "piezoctl_pid_step" in (out / "piezoctl_pid.h").read_text()
+    p = run("export", spec, "--out", out, "--format", "c,xml")
+    assert p.returncode == 2 and "unknown format(s) xml" in p.stderr
+
+
+def test_rates_below_the_crossover_are_an_input_error(quick):
+    spec, out, _ = quick
+    p = run("implement", spec, "--out", out, "--rates", "200,20000")
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert "200 Hz (Nyquist 628.3" in p.stderr and "below the gain crossover" in p.stderr
+    p = run("implement", spec, "--out", out, "--rates", "5000,abc")
+    assert p.returncode == 2 and "--rates" in p.stderr
+
+
+@pytest.mark.parametrize("edit, fragment", [
+    ("  method: matched", "implementation.method: Input should be 'tustin', 'tustin_prewarp', "
+                          "'zoh' or 'matched'"),
+    ("  method: tustin_prewarp", "tustin_prewarp needs prewarp_frequency"),
+    ("  method: tustin_prewarp\n  prewarp_frequency: 7.0e4", "below the Nyquist frequency"),
+    ("  u_limits: [-150, 150]\n  anti_windup: back_calculation", "needs back_calculation_gain"),
+])
+def test_bad_implementation_section_exit_2(tmp_path, edit, fragment):
+    text = SPEC.replace("  method: matched", edit if "Input should" not in fragment
+                        else "  method: bilinear")
+    if "back_calculation" in edit:
+        text = SPEC.replace("  u_limits: [-150, 150]", edit)
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text)
+    p = run("implement", bad, "--out", tmp_path / "o")
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert fragment in p.stderr, p.stderr
+
+
+def test_u_limits_that_cannot_hold_the_reference_exit_2_before_any_design(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(SPEC.replace("u_limits: [-150, 150]", "u_limits: [-20, 20]"))
+    p = run("design", bad, "--out", tmp_path / "o")
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert "implementation.u_limits: [-20, 20] cannot hold the reference 20" in p.stderr
+    assert "needs u = 29.1" in p.stderr  # k = 370, a0 = 2.15e7: 20 / (370*39850/2.15e7)
+    assert not (tmp_path / "o" / "nugap.json").exists()
+
+
+def test_sampled_loop_tends_to_the_continuous_one_as_the_rate_grows(quick):
+    """At 400 kHz without computation delay, the sampled loop (ZOH lag h/2 = 1.25 us) is the
+    continuous loop of the verify stage's simulator to within 1 % of the step."""
+    from piezoctl.implement import (controller_for, continuous_responses, implemented_designs,
+                                    sampled_figures)
+    from piezoctl.pipeline import open_context
+    from piezoctl.verify import verification_plants
+
+    spec, out, _ = quick
+    ctx = open_context(spec, out=out, quiet=True)
+    impl = ctx.spec.implementation.model_copy(update={"computation_delay": 0.0,
+                                                       "u_limits": None,
+                                                       "precision": "float64"})
+    th, _ = verification_plants(ctx.problem, 2, ctx.seed)
+    d = [x for x in implemented_designs(ctx) if x.name == "pid_compare"][0]
+    fig = sampled_figures(controller_for(d, impl, 400000.0), ctx.problem, th[:2], impl,
+                          ctx.spec.performance, 0.01, 1e-5)
+    cr = continuous_responses(d, ctx.problem, th[:2], 0.01, 2.5e-6)
+    r = fig.response
+    y_c = np.array([np.interp(r.t_dense, cr.t, y) for y in cr.y]) * 20.0
+    assert np.max(np.abs(y_c - r.y_dense)) < 0.01 * 20.0
