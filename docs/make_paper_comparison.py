@@ -54,6 +54,53 @@ def _tf_of(ss: dict):
     return np.asarray(K.num[0][0], float), np.asarray(K.den[0][0], float)
 
 
+def _implementation_rows(res) -> list:
+    """Section 3.3: the designs sampled at the board's rate (the spec's implementation)."""
+    im = res.get("implementation")
+    if not im:
+        return []
+    d = im["designs"]
+
+    def fig(name):
+        v = d[name]["sampled"]
+        ts = float(v["worst_settling_time"])
+        return (f"{ts * 1e3:.3f} ms / {float(v['worst_overshoot']):.3g} % / "
+                f"b {float(v['min_b']):.4g}" if np.isfinite(ts) else
+                f"not settled / {float(v['worst_overshoot']):.3g} % / b {float(v['min_b']):.4g}")
+
+    head = (f"PID sampled at {im['sample_rate']:g} Hz ({im['method']}, {im['precision']}, "
+            f"computation delay {im['computation_delay']:g}, step {im['reference']:g}): worst "
+            f"settling / overshoot / min b")
+    rows = [f"| {head} | 2.56 ms measured (fig. 6) | {fig('pid')} | "
+            f"{fig('pid_compare') if 'pid_compare' in d else '-'} |"]
+    if "hinf" in d:
+        rows.append(f"| H-inf sampled, same settings | - | {fig('hinf')} | "
+                    f"{fig('hinf_compare') if 'hinf_compare' in d else '-'} |")
+    low = im["lowest_rate_meeting_spec"]
+    rows.append(f"| lowest swept rate ({', '.join(f'{r:g}' for r in im['rates'])} Hz) meeting "
+                f"the spec, PID | - | {_rate(low.get('pid'))} | {_rate(low.get('pid_compare'))} |")
+    return rows
+
+
+def _rate(x) -> str:
+    return "none" if x is None else f"{x:g} Hz"
+
+
+def _implementation_text(res) -> str:
+    im = res.get("implementation")
+    if not im or "pid_compare" not in im["designs"]:
+        return ""
+    v = im["designs"]["pid_compare"]["sampled"]
+    c = im["designs"]["pid_compare"]["continuous"]
+    return (f"The paper's printed design sampled at {im['sample_rate']:g} Hz (ZOH at the DAC, "
+            f"{im['computation_delay']:g} sample of computation delay, the 0.2 ms delay exact, "
+            f"{im['precision']}) overshoots by {float(v['worst_overshoot']):.3g} % on the worst "
+            f"plant (continuous: {float(c['worst_overshoot']):.3g} %) with min b "
+            f"{float(v['min_b']):.4g}: sampling at the paper's rate makes the printed design "
+            f"worse, not better, so the measured response (figure 6, no visible overshoot) "
+            f"cannot come from the printed F and K on the model (10).")
+
+
 def main():
     out = Path(tempfile.mkdtemp(prefix="paper-cmp-"))
     res, code = pipeline.run_design(SPEC, out=out, quiet=True, plots=False)
@@ -149,6 +196,7 @@ def main():
         f"{ms(v['hinf']['worst_settling_time'])} | {ms(v['hinf_compare']['worst_settling_time'])} |",
         f"| H-inf: worst overshoot over the family | - | {f(v['hinf']['worst_overshoot'], 3)} % | "
         f"{f(v['hinf_compare']['worst_overshoot'], 3)} % |",
+        *_implementation_rows(res),
         f"| design meets its spec (`piezoctl design` exit code) | yes | "
         f"{'yes' if res['meets_spec'] else 'no'} (exit {code}) | - |",
         "",
@@ -216,7 +264,8 @@ def main():
         "cubic Hermite polynomials and halves the step until two steps agree "
         f"(here {f(v['hinf']['simulation']['family']['dt'], 3)} s, difference "
         f"{f(v['hinf']['simulation']['family']['difference'], 2)}).",
-        "9. **Experimental results (2.56 ms measured).** Not reproducible without the setup.",
+        "9. **Experimental results (2.56 ms measured).** Not reproducible without the setup. "
+        + _implementation_text(res),
         "",
     ]
     Path("docs/paper-comparison.md").write_text("\n".join(lines), encoding="utf-8")

@@ -26,6 +26,9 @@ _EXPORTS = {
     "Structure": "piezoctl.identify", "load_experiment": "piezoctl.data",
     "load_spec": "piezoctl.spec", "build_problem": "piezoctl.problem",
     "run_design": "piezoctl.pipeline",
+    "implement_controller": "piezoctl.discretize", "discretize_block": "piezoctl.discretize",
+    "sample_plants": "piezoctl.sampled", "simulate_sampled": "piezoctl.sampled",
+    "implement_designs": "piezoctl.implement", "c_header": "piezoctl.export",
 }
 
 __all__ = sorted(_EXPORTS)

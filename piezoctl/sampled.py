@@ -70,6 +70,8 @@ class SampledPlants:
     G2: np.ndarray     # (P, n) multiplies u[k-m-1]
     total_delay: np.ndarray  # (P,) seconds, plant delay + computation delay
     computation_delay: float = 0.0  # samples
+    Phi_f: np.ndarray = None  # (P, n, n) e^{A f h}
+    Gam_f: np.ndarray = None  # (P, n) int_0^{f h} e^{A s} ds B
 
     @property
     def size(self) -> int:
@@ -97,11 +99,13 @@ def sample_plants(nums, dens, delays, h: float, computation_delay: float = 0.0) 
     steps = np.where(whole, np.rint(steps), steps)  # 2e-4 / 5e-5 = 4.000000000000001 -> 4
     m = np.floor(steps).astype(int)
     f = steps - m
-    taus = np.stack([np.full_like(f, h), (1 - f) * h, f * h], axis=1)
+    taus = np.stack([(1 - f) * h, f * h], axis=1)
     E, Gam = _integrals(A, Bv, taus)
-    Phi, G1 = E[:, 0], Gam[:, 1]
-    G2 = np.einsum("pij,pj->pi", E[:, 1], Gam[:, 2])
-    return SampledPlants(h, A, Bv, C, D, m, f, Phi, G1, G2, tot, float(computation_delay))
+    Phi = np.einsum("pij,pjk->pik", E[:, 0], E[:, 1])      # e^{A h} = e^{A (1-f) h} e^{A f h}
+    G1 = Gam[:, 0]
+    G2 = np.einsum("pij,pj->pi", E[:, 0], Gam[:, 1])
+    return SampledPlants(h, A, Bv, C, D, m, f, Phi, G1, G2, tot, float(computation_delay),
+                         E[:, 1], Gam[:, 1])
 
 
 def plant_freqresp(pl: SampledPlants, theta: np.ndarray) -> np.ndarray:
@@ -169,7 +173,8 @@ def _dense_output(pl: SampledPlants, X, U, ia, ib, n_sub: int):
     """y(kh + s_j), s_j = j h / n_sub, from the stored sample states (exact).
 
     With E(tau) = expm([[A, B], [0, 0]] tau) (semigroup: E(a + b) = E(a) E(b)), the offsets need
-    three exponentials per plant: E(h/n_sub) (whose powers give E(s_j)), E(f h) and E(-f h).
+    one more exponential per plant: E(h/n_sub), whose powers give E(s_j); E(f h) comes from
+    :func:`sample_plants` and E(-f h) is its inverse [[Phi_f^-1, -Phi_f^-1 Gamma_f], [0, 1]].
     """
     P, nt, n = X.shape
     h = pl.h
@@ -178,10 +183,13 @@ def _dense_output(pl: SampledPlants, X, U, ia, ib, n_sub: int):
     aug = np.zeros((P, n + 1, n + 1))
     aug[:, :n, :n] = pl.A
     aug[:, :n, n] = pl.Bv
-    taus = np.stack([np.full(P, h / n_sub), fh, -fh], axis=1)
-    E3 = expm((aug[:, None] * taus[:, :, None, None]).reshape(P * 3, n + 1, n + 1)
-              ).reshape(P, 3, n + 1, n + 1)
-    Ed, Efh, Eneg = E3[:, 0], E3[:, 1], E3[:, 2]
+    Ed = expm(aug * (h / n_sub))
+    Efh = np.zeros((P, n + 1, n + 1))
+    Efh[:, :n, :n], Efh[:, :n, n], Efh[:, n, n] = pl.Phi_f, pl.Gam_f, 1.0
+    Eneg = np.zeros_like(Efh)
+    inv = np.linalg.inv(pl.Phi_f)
+    Eneg[:, :n, :n], Eneg[:, n, n] = inv, 1.0
+    Eneg[:, :n, n] = -np.einsum("pij,pj->pi", inv, pl.Gam_f)
     Ej = np.empty((P, n_sub, n + 1, n + 1))
     Ej[:, 0] = np.eye(n + 1)
     for j in range(1, n_sub):
