@@ -13,7 +13,9 @@ controller, listed by :func:`implemented_designs`), at the spec's ``implementati
   intersample grid), overshoot, steady-state error at the end of the window, peak DAC voltage,
   discrete closed-loop stability of every plant (eigenvalues, no Pade) and the discrete b on the
   unit circle, beside the continuous-time verification (verify.json; its unit-step peak control
-  scaled by the reference, the loops being linear there);
+  scaled by the reference, the loops being linear there); and the sampled form of the robustness
+  argument: b of the sampled nominal loop [N_d, K_d] against the largest discrete nu-gap between
+  N_d and the sampled plants (with F_d);
 * the precision check: the same loop with float64 coefficients and arithmetic, the differences
   against the chosen precision and the bounds they must stay within (:data:`PRECISION_BOUNDS`);
 * the rate sweep: the same figures at every requested rate, and the lowest swept rate from which
@@ -48,6 +50,7 @@ class Design:
     name: str
     F: DelayTF | None
     K: object
+    nominal: DelayTF | None = None   # the loop-shaping nominal (eq. 11) or the central plant
 
 
 def implemented_designs(ctx) -> list[Design]:
@@ -68,17 +71,19 @@ def implemented_designs(ctx) -> list[Design]:
         if s.shaping.compare:
             F_cmp = p.filter(dict(s.shaping.compare))
     kp = read_artifact(ctx, "pid")["params"]
-    out = [Design("pid", F, pid_tf(kp["kp"], kp["ki"], kp["kd"], kp["tau"]))]
+    out = [Design("pid", F, pid_tf(kp["kp"], kp["ki"], kp["kd"], kp["tau"]), p.nominal)]
     if s.pid.compare:
         c = s.pid.compare
         out.append(Design("pid_compare", F_cmp if F_cmp is not None else F,
-                          pid_tf(c["kp"], c["ki"], c["kd"], c["tau"])))
+                          pid_tf(c["kp"], c["ki"], c["kd"], c["tau"]), p.nominal))
     if s.hinf.enabled:
         ss = read_artifact(ctx, "hinf")["state_space"]
         out.append(Design("hinf", None, control.ss(np.array(ss["A"]), np.array(ss["B"]),
-                                                   np.array(ss["C"]), np.array(ss["D"]))))
+                                                   np.array(ss["C"]), np.array(ss["D"])),
+                          p.central_plant()))
         if s.hinf.compare:
-            out.append(Design("hinf_compare", None, DelayTF.parse(s.hinf.compare)))
+            out.append(Design("hinf_compare", None, DelayTF.parse(s.hinf.compare),
+                              p.central_plant()))
     return out
 
 
@@ -173,13 +178,17 @@ class SampledFigures:
     saturated: bool
     passes: dict
     meets_spec: bool
+    nugap: list = None             # discrete nu-gap of each plant (with F) from the nominal
+    nominal_b: float = None        # b of the sampled nominal loop [N_d, K_d]
+    worst_nugap: float = None
+    nugap_certifies: bool = None   # nominal_b > worst_nugap: every verified plant is stabilized
     response: object = field(default=None, repr=False)
 
     def to_dict(self, per_plant: bool = True) -> dict:
         d = {k: v for k, v in self.__dict__.items() if k != "response"}
         if not per_plant:
             for k in ("settling_time", "overshoot", "steady_state_error", "peak_voltage",
-                      "stable", "spectral_radius", "b"):
+                      "stable", "spectral_radius", "b", "nugap"):
                 d.pop(k)
         return d
 
@@ -193,10 +202,15 @@ def controller_for(design: Design, impl, rate: float) -> ImplementedController:
 
 
 def sampled_figures(ctrl: ImplementedController, problem, thetas, impl, perf, t_final: float,
-                    dt_out: float) -> SampledFigures:
-    """Simulate and check the sampled loop of ``ctrl`` (in its precision) over the plants."""
-    from piezoctl.sampled import (closed_loop_stability, discrete_margin, sample_plants,
-                                  simulate_sampled)
+                    dt_out: float, nominal: tuple | None = None) -> SampledFigures:
+    """Simulate and check the sampled loop of ``ctrl`` (in its precision) over the plants.
+
+    ``nominal``: (N, K_controller) with N the design's nominal (DelayTF) and K_controller the
+    implementation of K alone; then the discrete nu-gap of every plant (times F_d) from N_d and
+    b(N_d, K_d) are reported, the sampled form of the paper's robustness argument (eq. 5)."""
+    from piezoctl.errors import UnsupportedError
+    from piezoctl.sampled import (closed_loop_stability, discrete_margin, discrete_nugap,
+                                  sample_plants, simulate_sampled)
     from piezoctl.simulate import StepResponse, step_metrics
 
     h = ctrl.dt
@@ -225,6 +239,20 @@ def sampled_figures(ctrl: ImplementedController, problem, thetas, impl, perf, t_
               "overshoot": worst["over"] <= perf.max_overshoot + perf.overshoot_tolerance,
               "steady_state_error": worst["sse"] <= perf.steady_state_error,
               "robust_stability": all_stable}
+    ng = {}
+    if nominal is not None:
+        N, cK = nominal
+        npl = sample_plants([N.num], [N.den], [N.delay], h, impl.computation_delay)
+        nst = closed_loop_stability(npl, cK)
+        nb, _ = discrete_margin(npl, cK.block_zpk()["K"], None, nst.stable)
+        try:
+            d = discrete_nugap(npl, pl, zk.get("F"))
+            vals = d.value
+        except UnsupportedError:
+            vals = np.full(pl.size, np.nan)
+        wn = float(np.max(vals))
+        ng = dict(nugap=vals.tolist(), nominal_b=float(nb[0]), worst_nugap=wn,
+                  nugap_certifies=bool(np.isfinite(wn) and nb[0] > wn))
     return SampledFigures(
         rate=1.0 / h, settling_time=ts.tolist(), overshoot=over.tolist(),
         steady_state_error=sse.tolist(), peak_voltage=peak.tolist(),
@@ -233,7 +261,13 @@ def sampled_figures(ctrl: ImplementedController, problem, thetas, impl, perf, t_
         worst_steady_state_error=worst["sse"], worst_peak_voltage=worst["peak"],
         min_b=float(np.min(b)), all_stable=all_stable,
         max_spectral_radius=float(np.max(st.spectral_radius)), saturated=sat, passes=passes,
-        meets_spec=bool(all(passes.values())), response=resp)
+        meets_spec=bool(all(passes.values())), response=resp, **ng)
+
+
+def _nominal(design: Design, impl, rate: float):
+    if design.nominal is None:
+        return None
+    return design.nominal, controller_for(Design(design.name, None, design.K), impl, rate)
 
 
 def precision_check(ctrl: ImplementedController, fig: SampledFigures, problem, thetas, impl,
@@ -343,7 +377,8 @@ def implement_designs(problem, designs: list[Design], impl, perf, thetas, labels
     out, figs, ctrls = {}, {}, {}
     for d in designs:
         ctrl = controller_for(d, impl, impl.sample_rate)
-        fig = sampled_figures(ctrl, problem, thetas, impl, perf, t_final, dt_out)
+        fig = sampled_figures(ctrl, problem, thetas, impl, perf, t_final, dt_out,
+                              _nominal(d, impl, impl.sample_rate))
         prec = precision_check(ctrl, fig, problem, thetas, impl, perf, t_final, dt_out)
         figs[d.name], ctrls[d.name] = fig, ctrl
         out[d.name] = {"controller": {**ctrl.to_dict(), "n_sections": int(len(ctrl.sos))},
@@ -364,7 +399,7 @@ def implement_designs(problem, designs: list[Design], impl, perf, thetas, labels
                 f = figs[d.name]
             else:
                 f = sampled_figures(controller_for(d, impl, r), problem, thetas, impl, perf,
-                                    t_final, dt_out)
+                                    t_final, dt_out, _nominal(d, impl, r))
             rows.append(f.to_dict(per_plant=False))
             done += 1
             if progress:

@@ -23,7 +23,11 @@ generalized stability margin of the sampled loop is taken on the unit circle,
 
 (0 when the loop is unstable; Vinnicombe 2001, section 3.6 for the discrete-time nu-gap and b),
 on a grid seeded at every pole and zero mapped to s = ln(z)/h, with each local minimum refined by
-a golden-section search vectorized over plants.
+a golden-section search vectorized over plants. The nu-gap of discrete systems is the supremum of
+the chordal distance on the same circle when the winding condition holds (for stable systems:
+1 + conj(R_d) P_d has no zero on the circle and winds zero times around 0, counted on a refined
+grid), so the sampled loop keeps the paper's argument (eq. 5): K_d stabilizes every P_d with
+d(N_d, P_d) < b(N_d, K_d).
 
 Everything is batched over plants with numpy arrays: the time loop advances all plants at once.
 """
@@ -331,9 +335,17 @@ def discrete_margin(pl: SampledPlants, K: DiscreteZPK, F: DiscreteZPK | None,
         nK, dK = K.pair(t)
         return pointwise_margin_d(Pd, nK, dK)
 
+    bmin, tmin = _refined_min(on_grid, per_plant, th, iters)
+    return np.where(stable, bmin, 0.0), tmin
+
+
+def _refined_min(on_grid, per_plant, th: np.ndarray, iters: int = 60):
+    """Per plant: the minimum of a function of theta on the grid ``th`` (``on_grid``: (W,) ->
+    (P, W)), refined by golden-section search between the grid neighbours of the minimum
+    (``per_plant``: (P,) angles -> (P,) values), vectorized over plants."""
     vals = on_grid(th)
     i = np.argmin(vals, axis=1)
-    rows = np.arange(pl.size)
+    rows = np.arange(vals.shape[0])
     bmin, tmin = vals[rows, i], th[i]
     a = th[np.maximum(i - 1, 0)]
     b = th[np.minimum(i + 1, th.size - 1)]
@@ -353,9 +365,74 @@ def discrete_margin(pl: SampledPlants, K: DiscreteZPK, F: DiscreteZPK | None,
     xr = np.where(fc < fd, c, d)
     fr = np.minimum(fc, fd)
     better = fr < bmin
-    bmin = np.where(better, fr, bmin)
-    tmin = np.where(better, xr, tmin)
-    return np.where(stable, bmin, 0.0), tmin
+    return np.where(better, fr, bmin), np.where(better, xr, tmin)
+
+
+@dataclass(frozen=True, eq=False)
+class DiscreteNugap:
+    """nu-gap on the unit circle of every plant against a reference (Vinnicombe 2001, 3.6)."""
+
+    value: np.ndarray        # (P,) the nu-gap (1 where the winding condition fails)
+    chordal_sup: np.ndarray  # (P,) sup of the chordal distance
+    theta: np.ndarray        # (P,) angle of the sup
+    winding_ok: np.ndarray   # (P,) bool
+
+
+def discrete_nugap(ref: SampledPlants, pl: SampledPlants, F: DiscreteZPK | None = None,
+                   iters: int = 60) -> DiscreteNugap:
+    """d(R_d, P_d F_d) for every plant of ``pl`` (``ref``: one plant, e.g. the sampled nominal).
+
+    sup over theta in [0, pi] of the chordal distance |p - r| / (sqrt(1+|p|^2) sqrt(1+|r|^2))
+    (seeded grid, golden-section refinement) if the winding condition holds, else 1. For stable
+    systems (every pole of R_d, P_d and F_d strictly inside the unit circle, checked) the
+    condition is: g = 1 + conj(R_d) P_d F_d has no zero on the circle and winds zero times
+    around 0. g(e^{-j theta}) = conj(g(e^{j theta})) and g is real at theta = 0 and pi, so the
+    winding number is (phase change over [0, pi]) / pi, taken on the grid refined until
+    neighbouring phases differ by less than pi/4 (a frequency sweep, not an algebraic count).
+    """
+    from piezoctl.errors import UnsupportedError
+
+    inside = [np.max(np.abs(np.linalg.eigvals(x.Phi)), axis=-1) for x in (ref, pl)]
+    if F is not None and F.poles.size:
+        inside.append(np.abs(F.poles))
+    if any(np.any(r >= 1) for r in inside):
+        raise UnsupportedError("discrete_nugap: systems with poles on or outside the unit "
+                               "circle are not supported (the winding condition is taken for "
+                               "stable systems)")
+    blocks = [F] if F is not None else []
+    th = np.unique(np.concatenate([unit_circle_grid(pl, blocks), unit_circle_grid(ref, [])]))
+
+    def resp(t):
+        Pd = plant_freqresp(pl, t)
+        return Pd * F.freqresp(t)[None, :] if F is not None else Pd
+
+    def chordal(P, R):
+        return np.abs(P - R) / np.sqrt((1 + np.abs(P) ** 2) * (1 + np.abs(R) ** 2))
+
+    def on_grid(t):
+        return -chordal(resp(t), plant_freqresp(ref, t))
+
+    def per_plant(t):
+        Pd = plant_freqresp_rows(pl, t)
+        if F is not None:
+            Pd = Pd * F.freqresp(t)
+        return -chordal(Pd, plant_freqresp(ref, t)[0])
+
+    neg, tmax = _refined_min(on_grid, per_plant, th, iters)
+    sup = -neg
+    # winding of g over [0, pi], refining the grid where the phase moves fast
+    t = np.unique(np.concatenate([th, np.linspace(0, np.pi, 4097)]))
+    for _ in range(12):
+        g = 1 + np.conj(plant_freqresp(ref, t)) * resp(t)
+        ph = np.unwrap(np.angle(g), axis=1)
+        fast = np.any(np.abs(np.diff(ph, axis=1)) > np.pi / 4, axis=0)
+        if not fast.any():
+            break
+        t = np.unique(np.concatenate([t, 0.5 * (t[:-1] + t[1:])[fast]]))
+    nonzero = np.min(np.abs(g), axis=1) > 1e-12
+    wno = (ph[:, -1] - ph[:, 0]) / np.pi
+    ok = nonzero & (np.abs(wno) < 0.5) & ~fast.any()
+    return DiscreteNugap(np.where(ok, sup, 1.0), sup, tmax, ok)
 
 
 def plant_freqresp_rows(pl: SampledPlants, theta_per_plant: np.ndarray) -> np.ndarray:

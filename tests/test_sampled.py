@@ -186,3 +186,43 @@ def test_discrete_b_agrees_with_a_dense_unit_circle_grid(loop):
     dense = pointwise_margin_d(P, nK, dK)
     assert b[0] <= dense.min() + 1e-12
     assert b[0] >= dense.min() - 1e-6
+
+
+def test_discrete_nugap_textbook_values():
+    """d(P, P) = 0; P against 2 P: the chordal distance x / (sqrt(1 + x^2) sqrt(1 + 4 x^2)) at
+    x = |P| peaks at 1/3 where x = 1/sqrt(2), which |P_d| of the ZOH of 1/(s+1) passes through
+    (it falls from 1 at DC); the equal delays cancel."""
+    from piezoctl.sampled import discrete_nugap
+
+    h = 1e-3
+    a = sample_plants([[1.0]], [[1.0, 1.0]], [3.5e-3], h, 1.0)
+    b = sample_plants([[2.0]], [[1.0, 1.0]], [3.5e-3], h, 1.0)
+    assert discrete_nugap(a, a).value[0] == pytest.approx(0.0, abs=1e-15)
+    d = discrete_nugap(a, b)
+    assert d.winding_ok[0] and d.value[0] == pytest.approx(1 / 3, rel=1e-12)
+    assert abs(plant_freqresp(a, d.theta)[0, 0]) == pytest.approx(1 / np.sqrt(2), rel=1e-5)
+
+
+@settings(max_examples=10, deadline=None)
+@given(loops(), st.floats(0.7, 1.4), st.floats(0.8, 1.25))
+def test_discrete_nugap_and_b_satisfy_vinnicombes_inequality(loop, kscale, wscale):
+    """arcsin b(P2, K) >= arcsin b(P1, K) - arcsin d(P1, P2) (Vinnicombe 2001, Thm 3.8; it holds
+    in discrete time on the unit circle): two independent computations must agree with it."""
+    from piezoctl.sampled import discrete_nugap
+
+    G, h, K, F, method, c = loop
+    # a second plant: gain scaled, poles scaled in frequency (den(s / w) w^n)
+    G2 = DelayTF(G.num * kscale * wscale ** (len(G.den) - 1),
+                 G.den * wscale ** np.arange(len(G.den)), G.delay)
+    ctrl = implement_controller("k", K, None, h, method, precision="float64")
+    p1 = sample_plants([G.num], [G.den], [G.delay], h, c)
+    p2 = sample_plants([G2.num], [G2.den], [G2.delay], h, c)
+    s1, s2 = closed_loop_stability(p1, ctrl), closed_loop_stability(p2, ctrl)
+    assume(bool(s1.stable[0]))
+    Kd = ctrl.block_zpk()["K"]
+    b1 = discrete_margin(p1, Kd, None, s1.stable)[0][0]
+    b2 = discrete_margin(p2, Kd, None, s2.stable)[0][0]
+    d = discrete_nugap(p1, p2).value[0]
+    assert np.arcsin(b2) >= np.arcsin(b1) - np.arcsin(d) - 1e-9
+    if d < b1:  # the guarantee: K stabilizes every plant closer than b
+        assert bool(s2.stable[0])
