@@ -2,13 +2,15 @@
 
 A continuous block C(s) = k prod(s - z_i) / prod(s - p_i) becomes C_d(z) at the period h by
 
-    tustin          s = (2/h) (z - 1)/(z + 1)                       scipy.signal.bilinear_zpk(fs=1/h)
-    tustin_prewarp  s = (w0 / tan(w0 h/2)) (z - 1)/(z + 1)          bilinear_zpk(fs = w0 / (2 tan(w0 h/2)))
-                    (C_d(e^{j w0 h}) = C(j w0) exactly; Tustin maps w to (2/h) atan(w h/2) elsewhere)
-    zoh             C_d(z) = (1 - z^-1) Z{C(s)/s} (step invariant)   scipy.signal.cont2discrete(ss, 'zoh')
+    tustin          s = (2/h) (z - 1)/(z + 1)             scipy.signal.bilinear_zpk(fs = 1/h)
+    tustin_prewarp  s = (w0 / tan(w0 h/2)) (z - 1)/(z + 1)
+                    bilinear_zpk(fs = w0 / (2 tan(w0 h/2))): C_d(e^{j w0 h}) = C(j w0) exactly;
+                    plain Tustin maps w to (2/h) atan(w h/2) instead
+    zoh             C_d(z) = (1 - z^-1) Z{C(s)/s}          scipy.signal.cont2discrete(ss, 'zoh')
+                    (step invariant)
     matched         z_i -> e^{z_i h}, p_i -> e^{p_i h}, zeros at infinity -> z = -1, and the gain
-                    matched at s = 0 with integrators removed:
-                    lim_{z->1} ((z-1)/h)^n0 C_d(z) = lim_{s->0} s^n0 C(s)   (hand-written, see below)
+                    matched at s = 0 with integrators removed (hand-written, see below):
+                    lim_{z->1} ((z-1)/h)^n0 C_d(z) = lim_{s->0} s^n0 C(s)
 
 The implemented controller is the cascade u = sat(A(z) R(z) e) with C_d = F_d K_d = A R:
 

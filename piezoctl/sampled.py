@@ -19,7 +19,8 @@ closed-loop matrix of [plant states, controller states, u history] (one batched 
 generalized stability margin of the sampled loop is taken on the unit circle,
 
     b(P_d, K_d) = min_{0 <= theta <= pi} |1 + P_d K_d| / (sqrt(1 + |P_d|^2) sqrt(1 + |K_d|^2))
-    P_d(e^{j theta}) = e^{-j m theta} [C (e^{j theta} I - Phi)^-1 (G1 + G2 e^{-j theta}) + D e^{-j theta}]
+    P_d(e^{j theta}) = e^{-j m theta} [C (e^{j theta} I - Phi)^-1 (G1 + G2 e^{-j theta})
+                                       + D e^{-j theta}]
 
 (0 when the loop is unstable; Vinnicombe 2001, section 3.6 for the discrete-time nu-gap and b),
 on a grid seeded at every pole and zero mapped to s = ln(z)/h, with each local minimum refined by
