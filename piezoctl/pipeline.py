@@ -250,6 +250,17 @@ def _shaping_filter(ctx: Context):
     return ctx.problem.filter(read_artifact(ctx, "shape")["params"])
 
 
+def implementation_lag(spec: Spec) -> float:
+    """The delay the board adds to the loop, s: the computation delay plus half a period (the
+    ZOH's average lag, e^{-s h/2} up to the sinc droop, accurate while w h << 1); 0 without an
+    implementation section. The time-domain PID is designed with it; the implement stage then
+    checks the sampled loop exactly."""
+    impl = spec.implementation
+    if impl is None:
+        return 0.0
+    return (float(impl.computation_delay) + 0.5) / float(impl.sample_rate)
+
+
 def stage_pid(ctx: Context) -> dict:
     """The structured PID: the spec's objective (default: worst-case settling time over the
     family) and, beside it, problem (9) as printed (``pid.problem9``)."""
@@ -283,6 +294,12 @@ def stage_pid(ctx: Context) -> dict:
 
         req = Requirements.from_spec(s.performance)
         F = _shaping_filter(ctx)
+        lag = implementation_lag(s)
+        if lag > 0:  # design for the loop that will run: the board's delays as extra delay
+            from piezoctl.system import DelayTF
+
+            F = DelayTF(F.num, F.den, F.delay + lag) if F is not None else \
+                DelayTF([1.0], [1.0], lag)
         T = float(p.family.batch(p.box.center[None]).delay[0]) + (F.delay if F else 0.0)
         settings = TimeSettings(
             window=s.pid.window or 2.0 * req.settling_time,
@@ -299,6 +316,7 @@ def stage_pid(ctx: Context) -> dict:
             progress=cb, **hka_kw)
         _done(ctx, cb)
         doc = r.to_dict()
+        doc["implementation_lag"] = lag
         if p9 is not None:
             doc["problem9"] = p9.to_dict()
         w = r.worst
@@ -438,6 +456,12 @@ def run_design(spec_path, out=None, seed=None, quiet=False, plots=None) -> tuple
         final.unlink()  # an interrupted run must not leave an old, complete-looking result
     s = ctx.spec
     docs = {}
+    if s.implementation is not None and s.plant.identified != "identify":
+        from piezoctl.implement import implementation_checks
+
+        problems = implementation_checks(s, ctx.problem)  # fail before the design, not after
+        if problems:
+            raise InputError("; ".join(problems))
 
     def all_stages():
         if s.identify is not None:
@@ -449,6 +473,8 @@ def run_design(spec_path, out=None, seed=None, quiet=False, plots=None) -> tuple
         if s.hinf.enabled:
             docs["hinf"] = stage_hinf(ctx)
         docs["verify"] = stage_verify(ctx)
+        if s.implementation is not None:
+            docs["implement"] = stage_implement(ctx)
 
     _with_progress(ctx, all_stages)
     files = [ctx.out / ARTIFACT[k] for k in docs] + ctx.extra_files + write_tables(ctx, docs)
@@ -517,6 +543,17 @@ def combine(ctx: Context, docs: dict) -> dict:
                   + ([] if ver["pid"]["meets_spec"] else
                      ["verification: " + ", ".join(k for k, ok in ver["pid"]["passes"].items()
                                                    if not ok) + " not met"])))
+    res["implementation"] = None
+    if "implement" in docs:  # issue 9: the sampled loop of the primary design joins meets_spec
+        from piezoctl.implement import summary
+
+        res["implementation"], ok, why = summary(docs["implement"])
+        if not ok:
+            res["meets_spec_reason"] = ("; ".join([res["meets_spec_reason"], why])
+                                        if not res["meets_spec"] else why)
+            res["meets_spec"] = False
+        elif res["meets_spec"]:
+            res["meets_spec_reason"] += "; " + why
     return res
 
 
@@ -566,3 +603,36 @@ def write_tables(ctx: Context, docs: dict) -> list[Path]:
             files.append(atomic_write_csv(out / f"hka_{stage}.csv", hdr, cols))
     return files
 
+
+
+# --- implementation on the board (issue 9): sampled-data verification, rate sweep, export -------
+ARTIFACT.update({"implement": "implementation.json", "export": "export.json"})
+
+
+def stage_implement(ctx: Context, rates=None) -> dict:
+    """Sampled-data verification of the designs at the board's rate (piezoctl.implement)."""
+    from piezoctl.implement import stage_implement as run
+
+    return run(ctx, rates)
+
+
+def stage_export(ctx: Context, formats=("json", "c", "csv"), designs=None) -> dict:
+    """Coefficients, C99 header and reference vectors (piezoctl.export)."""
+    from piezoctl.export import stage_export as run
+
+    return run(ctx, formats, designs)
+
+
+STAGE_FUNCS.update({"implement": stage_implement, "export": stage_export})
+
+
+def run_implement(spec_path, out=None, seed=None, quiet=False, plots=None, rates=None) -> dict:
+    ctx = open_context(spec_path, out, seed, quiet)
+    ctx.plots = plots
+    return _with_progress(ctx, lambda: stage_implement(ctx, rates))
+
+
+def run_export(spec_path, out=None, seed=None, quiet=False, formats=("json", "c", "csv"),
+               designs=None) -> dict:
+    ctx = open_context(spec_path, out, seed, quiet)
+    return _with_progress(ctx, lambda: stage_export(ctx, formats, designs))

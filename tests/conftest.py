@@ -1,6 +1,11 @@
 import os
 
-from hypothesis import settings
+# single-threaded BLAS: the numerics are batched small matrices, where OpenBLAS threads only
+# contend (a 3x3 expm took 12-15 ms instead of 0.04 ms on a loaded 2-core machine)
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+from hypothesis import settings  # noqa: E402
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
