@@ -113,14 +113,38 @@ def sample_plants(nums, dens, delays, h: float, computation_delay: float = 0.0) 
                          E[:, 1], Gam[:, 1])
 
 
+def _modal(pl: SampledPlants):
+    """Eigen-decomposition Phi = V diag(lam) V^-1 per plant with C V, V^-1 G1, V^-1 G2 (cached
+    on the object), or None where V is ill-conditioned (then solve per frequency)."""
+    cache = getattr(pl, "_modal_cache", None)
+    if cache is None:
+        lam, V = np.linalg.eig(pl.Phi)
+        cond = np.linalg.cond(V)
+        ok = np.isfinite(cond) & (cond < 1e8)
+        Vi = np.linalg.inv(np.where(ok[:, None, None], V, np.eye(V.shape[-1])))
+        cache = (ok, lam, np.einsum("pi,pij->pj", pl.C, V),
+                 np.einsum("pij,pj->pi", Vi, pl.G1), np.einsum("pij,pj->pi", Vi, pl.G2))
+        object.__setattr__(pl, "_modal_cache", cache)
+    return cache
+
+
 def plant_freqresp(pl: SampledPlants, theta: np.ndarray) -> np.ndarray:
-    """P_d(e^{j theta}) for every plant, shape (P, W) (delay and computation delay included)."""
+    """P_d(e^{j theta}) for every plant, shape (P, W) (delay and computation delay included).
+
+    C (z I - Phi)^-1 (G1 + G2/z) + D/z, times z^-m: in the eigenbasis of Phi a sum of first-order
+    terms (elementwise over the frequencies); a batched solve where Phi is nearly defective."""
     z = np.exp(1j * np.asarray(theta, float))
-    n = pl.order
-    M = z[None, :, None, None] * np.eye(n) - pl.Phi[:, None]            # (P, W, n, n)
-    rhs = pl.G1[:, None, :] + pl.G2[:, None, :] / z[None, :, None]      # (P, W, n)
-    x = np.linalg.solve(M, rhs[..., None])[..., 0]
-    val = np.einsum("pi,pwi->pw", pl.C, x) + pl.D[:, None] / z[None, :]
+    ok, lam, cV, g1, g2 = _modal(pl)
+    zz = z[None, :, None]
+    val = np.sum(cV[:, None, :] * (g1[:, None, :] + g2[:, None, :] / zz)
+                 / (zz - lam[:, None, :]), axis=2) + pl.D[:, None] / z[None, :]
+    if not np.all(ok):
+        bad = np.flatnonzero(~ok)
+        n = pl.order
+        M = z[None, :, None, None] * np.eye(n) - pl.Phi[bad][:, None]
+        rhs = pl.G1[bad][:, None, :] + pl.G2[bad][:, None, :] / z[None, :, None]
+        x = np.linalg.solve(M, rhs[..., None])[..., 0]
+        val[bad] = np.einsum("pi,pwi->pw", pl.C[bad], x) + pl.D[bad][:, None] / z[None, :]
     return val * z[None, :] ** (-pl.m[:, None].astype(float))
 
 
