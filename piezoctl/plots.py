@@ -24,11 +24,14 @@ def _plt():
 
 
 def _save(fig, out: Path, stem: str) -> list[Path]:
+    """PNG and SVG, each written to a temporary file and moved into place. The layout is fixed
+    once (tight_layout) instead of per file (bbox_inches="tight" draws every figure twice)."""
     files = []
+    fig.tight_layout()
     for ext in ("png", "svg"):
         path = out / f"{stem}.{ext}"
         tmp = out / f".{stem}.tmp.{ext}"
-        fig.savefig(tmp, dpi=130, bbox_inches="tight")
+        fig.savefig(tmp, dpi=110)
         os.replace(tmp, path)
         files.append(path)
     return files
