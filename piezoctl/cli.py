@@ -265,14 +265,22 @@ def _summary(res: dict):
 
 @app.command()
 @guarded
-def identify(args: List[str] = typer.Argument(..., metavar="SPEC | DATA...",
-                                              help="A spec with an `identify` section, or "
-                                                   "measurement files (CSV/TSV)."),
+def identify(args: Optional[List[str]] = typer.Argument(
+                 None, metavar="SPEC | DATA...",
+                 help="A spec with an `identify` section, or measurement files (CSV/TSV)."),
              out: Optional[Path] = OUT_OPT, json_out: bool = JSON_OPT,
+             frf: List[Path] = typer.Option([], "--frf", help="Frequency-response file "
+                                            "(frequency with magnitude and phase, or real and "
+                                            "imag); repeatable."),
              time_col: Optional[str] = typer.Option(None, "--time-col",
-                                                    help="Time column (name or 0-based index)."),
-             input_col: str = typer.Option("0", "--input-col", help="Input column."),
-             output_col: str = typer.Option("1", "--output-col", help="Output column."),
+                                                    help="Time column (name or 0-based "
+                                                         "index; default: time or t)."),
+             input_col: Optional[str] = typer.Option(None, "--input-col",
+                                                     help="Input column (default: u or "
+                                                          "input, else 0)."),
+             output_col: Optional[str] = typer.Option(None, "--output-col",
+                                                      help="Output column (default: y or "
+                                                           "output, else 1)."),
              no_header: bool = typer.Option(False, "--no-header", help="The files have no "
                                                                         "header line."),
              sample_rate: Optional[float] = typer.Option(None, "--sample-rate",
@@ -283,25 +291,49 @@ def identify(args: List[str] = typer.Argument(..., metavar="SPEC | DATA...",
              u_offset: str = typer.Option("first", "--u-offset",
                                           help="first | mean | none | mean:N | value."),
              y_offset: str = typer.Option("first", "--y-offset", help="As --u-offset."),
+             intersample: str = typer.Option("zoh", "--intersample",
+                                             help="Input between samples: zoh (held, a DAQ "
+                                                  "output) or foh (linear)."),
+             initial: str = typer.Option("auto", "--initial",
+                                         help="Initial state: auto | rest | estimate."),
+             freq_unit: Optional[str] = typer.Option(None, "--freq-unit",
+                                                     help="FRF frequency: Hz | rad/s "
+                                                          "(default: from the header, else "
+                                                          "Hz)."),
+             magnitude: Optional[str] = typer.Option(None, "--magnitude",
+                                                     help="FRF magnitude: linear | dB."),
+             phase_unit: Optional[str] = typer.Option(None, "--phase-unit",
+                                                      help="FRF phase: deg | rad."),
              num_order: int = typer.Option(1, "--num-order"),
              den_order: int = typer.Option(2, "--den-order"),
              zero: List[float] = typer.Option([], "--zero", help="Fixed zero factor (s + z); "
                                                                   "repeatable."),
              fix: List[str] = typer.Option([], "--fix", help="NAME=VALUE; repeatable."),
              no_delay: bool = typer.Option(False, "--no-delay", help="Do not estimate t0."),
+             t0_max: Optional[float] = typer.Option(None, "--t0-max",
+                                                    help="Upper bound of the delay (s)."),
              margin_pct: float = typer.Option(0.0, "--margin", help="Widen the box (%)."),
              no_plots: bool = typer.Option(False, "--no-plots")):
-    """Output-error identification of (b1 s + b0) e^(-t0 s)/(s^2 + a1 s + a0), Section 3.1."""
+    """Identification of (b1 s + b0) e^(-t0 s)/(s^2 + a1 s + a0), Section 3.1: output-error
+    fits of time records, weighted frequency-domain fits of --frf files."""
     from piezoctl.errors import InputError
 
-    if len(args) == 1 and args[0].endswith((".yaml", ".yml")):
+    args = list(args or [])
+    if len(args) == 1 and args[0].endswith((".yaml", ".yml")) and not frf:
         doc = _stage("identify", Path(args[0]), out, None, json_out,
                      plots=False if no_plots else None)
         if not json_out:
             _identify_table(doc)
         return
+    if not args and not frf:
+        raise InputError("identify: give a spec, measurement files or --frf FILE")
+    if intersample not in ("zoh", "foh"):
+        raise InputError(f"--intersample: expected zoh or foh, got {intersample!r}")
+    if initial not in ("auto", "rest", "estimate"):
+        raise InputError(f"--initial: expected auto, rest or estimate, got {initial!r}")
     from piezoctl import pipeline
     from piezoctl.data import load_experiment
+    from piezoctl.frf import load_frf
     from piezoctl.identify import Structure, identify as _identify
     from piezoctl.output import atomic_write_json, package_versions
 
@@ -327,9 +359,13 @@ def identify(args: List[str] = typer.Argument(..., metavar="SPEC | DATA...",
                             output_col=col(output_col), header=False if no_header else None,
                             sample_rate=sample_rate, delimiter=delimiter,
                             u_offset=off(u_offset), y_offset=off(y_offset)) for a in args]
+    exps += [load_frf(p, header=False if no_header else None, delimiter=delimiter,
+                      freq_unit=freq_unit, magnitude=magnitude, phase_unit=phase_unit)
+             for p in frf]
     st = Structure(num_order, den_order, tuple(zero), fixed, not no_delay)
-    res = _identify(exps, st, margin_percent=margin_pct)
-    doc = {"stage": "identify", "provenance": {"files": list(args),
+    res = _identify(exps, st, margin_percent=margin_pct, t0_max=t0_max,
+                    intersample=intersample, initial=initial)
+    doc = {"stage": "identify", "provenance": {"files": list(args) + [str(p) for p in frf],
                                                "versions": package_versions()},
            **res.to_dict()}
     out_dir = out or Path("results") / "identify"
@@ -345,7 +381,9 @@ def _identify_table(doc: dict):
     from rich.table import Table
 
     for e in doc["experiments"]:
-        t = Table(title=f"{e['name']}: fit {e['fit_percent']:.2f} % "
+        how = (f"{e.get('intersample')} input, initial state {e.get('initial')}"
+               if e.get("kind", "time") == "time" else "frequency response")
+        t = Table(title=f"{e['name']} ({how}): fit {e['fit_percent']:.2f} % "
                         f"(static gain only: {e['static_fit_percent']:.2f} %)",
                   title_justify="left")
         for c in ("parameter", "value", "std. error", "determined", "note"):
@@ -353,9 +391,9 @@ def _identify_table(doc: dict):
         for k, p in e["params"].items():
             t.add_row(k, f"{p['value']:.8g}", f"{p['se']:.3g}",
                       "yes" if p["determined"] else "NO", p["note"])
-        g = e["static_gain"]
-        t.add_row("static gain", f"{g['value']:.8g}", f"{g['se']:.3g}",
-                  "yes" if g["determined"] else "NO", g["note"])
+        for k, p in e.get("derived", {}).items():
+            t.add_row(k.replace("_", " "), f"{p['value']:.8g}", f"{p['se']:.3g}",
+                      "yes" if p["determined"] else "NO", p["note"])
         _stderr().print(t)
         for n in e["notes"]:
             _stderr().print(f"  note: {n}")

@@ -363,7 +363,7 @@ def fit_frf(frd: FrequencyResponse, st: Structure | None = None, *,
     note = idm._alternatives_note(model, alt)
     if note:
         notes.append(note)
-    params, derived, _ = idm._report(model, st, alt, dyn_ok, notes)
+    params, derived, dyn_ok = idm._report(model, st, alt, dyn_ok, notes)
     if dyn_ok:
         gain = derived["static_gain"]
     else:

@@ -14,8 +14,10 @@ A parameter is reported *determined* only when every test agrees:
   errors away (the zero/delay branches of ``b1 s + b0`` are searched explicitly; what such
   minima share, the effective delay ``t0 - b1/b0``, is reported as a derived quantity);
 - for the dynamics (numerator, denominator, delay): the dynamic model fits significantly
-  better than the static one (F-test at 99.9 % and at least ``MIN_FIT_GAIN`` points of fit), and
-  its poles are no more than ``POLE_FACTOR`` times above the excited band.
+  better than the static one (F-test at 99.9 % and at least ``MIN_FIT_GAIN`` points of fit),
+  its poles lie within the excited band (``POLE_FACTOR`` = 1: a pole above the highest
+  frequency where the input is clean and the output follows it is a guess), and every
+  denominator coefficient passes the two tests above.
 With the dynamics undetermined, the static gain comes from the static model, with that
 regression's standard error.
 
@@ -37,7 +39,7 @@ from piezoctl import minima
 from piezoctl.data import Experiment
 from piezoctl.errors import InputError
 from piezoctl.excitation import excitation
-from piezoctl.oefit import OEModel
+from piezoctl.oefit import OEModel, lsq
 from piezoctl.sampled import HOLDS, simulate  # noqa: F401  (simulate: public re-export)
 from piezoctl.staticmodel import fit_percent, fit_static
 from piezoctl.structure import Structure
@@ -46,7 +48,7 @@ __all__ = ["Structure", "ParameterEstimate", "ExperimentFit", "IdentifyResult",
            "fit_experiment", "identify", "parameter_box", "simulate"]
 
 REL_SE_DETERMINED = 0.10
-POLE_FACTOR = 3.0
+POLE_FACTOR = 1.0
 MIN_FIT_GAIN = 0.5
 DYN_LEVEL = 0.999
 REST_LEVEL = 0.999
@@ -143,30 +145,21 @@ def _gradient(names: list[str], st: Structure, vals: dict, what: str) -> tuple[f
 def _derived(model, st, best, cov, alt, what: str) -> ParameterEstimate:
     vals = model.values(best.theta)
     v, g = _gradient(model.names, st, vals, what)
-    used = g != 0
-    if np.any(~np.isfinite(cov[np.ix_(used, used)])):
-        se = float("inf")
-    else:
-        se = float(np.sqrt(max(g[used] @ cov[np.ix_(used, used)] @ g[used], 0.0)))
+    se = float(np.sqrt(model.variance_of(best, g)))
     others = [_gradient(model.names, st, model.values(k.theta), what)[0] for k in alt.kept]
     note = {"static_gain": "num(0)/den(0)", "effective_delay": "t0 - b1/b0 (the zero and the "
             "delay together; first order in s)"}[what]
-    det = True
     if others:
         vals_all = [v] + others
         spread = max(vals_all) - min(vals_all)
         listed = ", ".join(f"{o:.6g}" for o in others)
-        if not np.isfinite(se) or spread > minima.SPREAD_SE * se:
-            det = False
-            note += f"; differs at another minimum within the noise ({listed})"
-        else:
-            note += f"; about the same at every minimum within the noise ({listed})"
-        # the minima are equally plausible: the standard error of their mixture
+        note += (f"; {'differs' if spread > minima.SPREAD_SE * se else 'about the same'} at "
+                 f"the other minima within the noise ({listed}); the standard error includes "
+                 f"their spread (the minima are equally plausible: the standard deviation of "
+                 f"their mixture)")
         se = float(np.sqrt(se ** 2 + (spread / 2) ** 2))
-        note += "; its standard error includes the spread between the minima"
     rel = abs(se / v) if v != 0 and np.isfinite(v) else float("inf")
-    det = det and bool(rel <= REL_SE_DETERMINED)
-    return ParameterEstimate(v, se, rel, det, note)
+    return ParameterEstimate(v, se, rel, bool(rel <= REL_SE_DETERMINED), note)
 
 
 def _alternatives_note(model, alt) -> str | None:
@@ -183,39 +176,50 @@ def _alternatives_note(model, alt) -> str | None:
             + " | ".join(parts) + f"; not separately determined: {und}")
 
 
-def _report(model, st: Structure, alt, dyn_ok: bool, dyn_reason: list[str]):
+def _report(model, st: Structure, alt, dyn_ok: bool, notes: list):
+    """Per-parameter estimates and flags, the derived quantities, and the final verdict on the
+    dynamics (``dyn_ok`` and every free denominator coefficient determined locally and across
+    the minima)."""
     best = alt.best
     cov, _ = model.covariance(best)
     se = np.sqrt(np.where(np.isfinite(np.diag(cov)), np.maximum(np.diag(cov), 0), np.inf))
-    params = {}
+    local = {}
     for i, n in enumerate(model.names):
         v, e = float(best.theta[i]), float(se[i])
         rel = abs(e / v) if v != 0 else float("inf")
-        det, notes = True, []
+        det, why = True, []
         nuisance = n == "y0" or n.startswith("x0_")
         if not np.isfinite(e):
             det = False
-            notes.append("not informed by the data (infinite standard error)")
+            why.append("not informed by the data (infinite standard error)")
         elif not nuisance and rel > REL_SE_DETERMINED:
             det = False
-            notes.append(f"relative standard error {100 * rel:.3g} %")
+            why.append(f"relative standard error {100 * rel:.3g} %")
         if n in alt.undetermined:
             det = False
             lo, hi = alt.spread[n]
-            notes.append(f"not separately determined: minima within the noise give {lo:.6g} "
-                         f"to {hi:.6g}")
-        if n == "y0":
-            notes.append("output offset")
-        elif n.startswith("x0_"):
-            notes.append("initial state (nuisance parameter)")
-        elif not dyn_ok:
-            det = False
-            notes.append("dynamics not determined by this record" + (
-                "; t0 is then only an equivalent lag (see static_delay)" if n == "t0" else ""))
+            why.append(f"not separately determined: minima within the noise give {lo:.6g} "
+                       f"to {hi:.6g}")
         if n == "t0" and np.isclose(v, model.t0_max, rtol=1e-6):
             det = False
-            notes.append(f"at its upper bound t0_max = {model.t0_max:.4g} s")
-        params[n] = ParameterEstimate(v, e, rel, det, "; ".join(notes))
+            why.append(f"at its upper bound t0_max = {model.t0_max:.4g} s")
+        local[n] = (v, e, rel, det, why)
+    den_free = [n for n in st.den_names if n in local]
+    if dyn_ok and not all(local[n][3] for n in den_free):
+        dyn_ok = False
+        notes.append("the denominator (" + ", ".join(n for n in den_free if not local[n][3])
+                     + ") is not determined: the dynamics are not determined")
+    params = {}
+    for n, (v, e, rel, det, why) in local.items():
+        if n == "y0":
+            why.append("output offset")
+        elif n.startswith("x0_"):
+            why.append("initial state (nuisance parameter)")
+        elif not dyn_ok:
+            det = False
+            why.append("dynamics not determined by this record" + (
+                "; t0 is then only an equivalent lag (see static_delay)" if n == "t0" else ""))
+        params[n] = ParameterEstimate(v, e, rel, det, "; ".join(why))
     vals = model.values(best.theta)
     for n in st.all_names:
         if n in st.fixed or (n == "t0" and not st.delay) or (n == "y0" and not st.offset):
@@ -229,7 +233,7 @@ def _report(model, st: Structure, alt, dyn_ok: bool, dyn_reason: list[str]):
             d = derived["effective_delay"]
             d.determined = False
             d.note += "; dynamics not determined by this record"
-    return params, derived, cov
+    return params, derived, dyn_ok
 
 
 def _dynamic_check(st, vals, fit, sfit, cost, scost, N, p, band, notes, kind="time",
@@ -253,8 +257,8 @@ def _dynamic_check(st, vals, fit, sfit, cost, scost, N, p, band, notes, kind="ti
     if not excited:
         what = "the input excites" if kind == "time" else "the data cover"
         reasons.append(f"{what} frequencies up to about {band:.3g} rad/s only; the model's "
-                       f"poles are at {wmodel:.3g} rad/s (more than {POLE_FACTOR:g}x above): "
-                       f"the dynamics are not determined")
+                       f"poles are at {wmodel:.3g} rad/s, above that band: the dynamics are "
+                       f"not determined")
     notes += reasons
     return bool(improves and excited), reasons
 
@@ -267,10 +271,7 @@ def _rest_test(model: OEModel, best) -> tuple[bool, dict]:
     r = model.y - yhat
     F = model.free_response_columns(best.theta)
     X = np.column_stack([J, F])
-    sc = np.linalg.norm(X, axis=0)
-    sc = np.where(sc > 0, sc, 1.0)
-    coef, *_ = np.linalg.lstsq(X / sc, r, rcond=None)
-    coef = coef / sc
+    coef = lsq(X, r)
     dS = float(r @ r - np.sum((r - X @ coef) ** 2))
     n = F.shape[1]
     dof = max(model.N - model.p - n, 1)
@@ -331,7 +332,7 @@ def fit_experiment(exp: Experiment, st: Structure | None = None, *, t0_max: floa
     note = _alternatives_note(model, alt)
     if note:
         notes.append(note)
-    params, derived, _ = _report(model, st, alt, dyn_ok, notes)
+    params, derived, dyn_ok = _report(model, st, alt, dyn_ok, notes)
     if dyn_ok:
         gain = derived["static_gain"]
     else:
@@ -402,9 +403,13 @@ def parameter_box(fits: list[ExperimentFit], names: list[str] | None = None,
 
 def identify(experiments: list, st: Structure | None = None, *,
              box_parameters: list[str] | None = None, margin_percent: float = 0.0,
-             t0_max: float | None = None, intersample: str = "zoh",
+             t0_max: float | None = None, intersample: str | list = "zoh",
              initial: str = "auto") -> IdentifyResult:
-    """Fit every record (time-domain ``Experiment`` or ``FrequencyResponse``) and build the box."""
+    """Fit every record (time-domain ``Experiment`` or ``FrequencyResponse``) and build the box.
+
+    ``intersample``: one convention for every time record, or a list with one per record
+    (entries for frequency responses are ignored).
+    """
     from piezoctl.frf import FrequencyResponse, fit_frf
 
     st = st or Structure()
@@ -413,9 +418,15 @@ def identify(experiments: list, st: Structure | None = None, *,
         if unknown:
             raise InputError(f"identify.box_parameters: unknown {', '.join(unknown)} "
                              f"(parameters: {', '.join(st.all_names)})")
+    holds = list(intersample) if isinstance(intersample, (list, tuple)) else \
+        [intersample] * len(experiments)
+    if len(holds) != len(experiments):
+        raise InputError("identify: one intersample entry per experiment expected")
     fits = [fit_frf(e, st, t0_max=t0_max) if isinstance(e, FrequencyResponse)
-            else fit_experiment(e, st, t0_max=t0_max, intersample=intersample, initial=initial)
-            for e in experiments]
+            else fit_experiment(e, st, t0_max=t0_max, intersample=h, initial=initial)
+            for e, h in zip(experiments, holds)]
     box, excluded = parameter_box(fits, box_parameters, margin_percent)
+    common = sorted({f.intersample for f in fits if f.intersample})
     return IdentifyResult(fits, box, list(box_parameters or box), excluded, margin_percent,
-                          st.describe(), intersample)
+                          st.describe(), common[0] if len(common) == 1 else
+                          ("mixed" if common else "-"))

@@ -4,8 +4,9 @@ The model output is the exact sampled response (``piezoctl.sampled``: held or li
 continuous delay) of ``num(s) e^{-t0 s}/den(s)`` to the measured input, plus an offset y0 and,
 when the record does not start at rest, a free response (the initial state as nuisance
 parameters: ``q(z^-1)/a(z^-1)`` applied to an impulse, q of degree n-1, a bijection with x(0)).
-The fit minimizes ``S(theta) = sum_k (y[k] - y_model[k])^2`` with ``scipy.optimize.least_squares``
-(trust region reflective, bounds a_j >= 0 and 0 <= t0 <= t0_max) and the exact Jacobian.
+The fit minimizes ``S(theta) = sum_k (y[k] - y_model[k])^2`` by Levenberg-Marquardt on the normal
+equations (``levenberg_marquardt``; bounds a_j >= 0 and 0 <= t0 <= t0_max) with the exact
+Jacobian.
 
 Starting points (variable projection, Golub and Pereyra 1973): the output is linear in the
 numerator coefficients and y0, so for each candidate denominator and whole-sample delay m the
@@ -25,7 +26,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import least_squares
 from scipy.signal import lfilter
 
 from piezoctl.errors import InputError
@@ -50,7 +50,7 @@ class Minimum:
 
 class LeastSquaresModel:
     """Weighted least squares ``S = |target - model(theta)|^2`` with an exact Jacobian: the
-    refinement (``least_squares``, trust region reflective, parameters scaled to order one)
+    refinement (``levenberg_marquardt``, parameters scaled to order one)
     and the local covariance shared by the time-domain and frequency-domain fits.
 
     Subclasses set ``names``, ``p``, ``N`` (residual count), ``lower``, ``upper``, ``target``,
@@ -72,25 +72,43 @@ class LeastSquaresModel:
         return float(r @ r)
 
     def refine(self, theta0: np.ndarray, origin: str = "", max_nfev: int = 100) -> Minimum:
+        """A local minimum from theta0: Levenberg-Marquardt on the normal equations."""
         theta0 = np.clip(np.asarray(theta0, float), self.lower, self.upper)
         sc = self.scale_for(theta0)
-        lo, hi = self.lower / sc, self.upper / sc
-        x0 = np.clip(theta0 / sc, lo, hi)
-        fun = lambda z: self._both(z * sc)[0] - self.target  # noqa: E731
-        jac = lambda z: self._both(z * sc)[1] * sc  # noqa: E731
         n0 = self.nfev
-        r = least_squares(fun, x0, jac=jac, bounds=(lo, hi), method="trf", x_scale=1.0,
-                          xtol=1e-9, ftol=1e-10, gtol=1e-10, max_nfev=max_nfev)
-        theta = r.x * sc
+
+        def fj(z):
+            model, J = self._both(z * sc)
+            return model - self.target, J * sc
+
+        z, info = levenberg_marquardt(fj, theta0 / sc, self.lower / sc, self.upper / sc,
+                                      max_nfev=max_nfev)
+        theta = z * sc
         model, J = self._both(theta)
         res = model - self.target
-        return Minimum(theta, float(res @ res), _r_factor(J), origin, self.nfev - n0,
-                       {"status": int(r.status), "message": r.message})
+        return Minimum(theta, float(res @ res), r_factor(J), origin, self.nfev - n0, info)
 
     def covariance(self, mn: Minimum) -> tuple[np.ndarray, float]:
         """(cov, s^2) at a minimum; non-informed directions get inf."""
         s2 = mn.cost / max(self.N - self.p, 1)
         return s2 * inv_normal(mn.R), s2
+
+    def variance_of(self, mn: Minimum, g: np.ndarray) -> float:
+        """Variance of the linear combination g^T theta, s^2 |S^-1 V^T (g / c)|^2 from the SVD
+        of the column-scaled R (no cancellation between large covariances: a combination can be
+        determined while its parts are not, as t0 - b1/b0 when b1 and t0 trade off)."""
+        s2 = mn.cost / max(self.N - self.p, 1)
+        R = mn.R
+        cn = np.linalg.norm(R, axis=0)
+        cn = np.where(cn > 0, cn, 1.0)
+        _, sv, Vt = np.linalg.svd(R / cn, full_matrices=False)
+        if sv.size == 0 or sv[0] == 0:
+            return float("inf")
+        proj = Vt @ (np.asarray(g, float) / cn)
+        ok = sv > sv[0] * 1e-12
+        if np.any(np.abs(proj[~ok]) > 1e-9 * np.linalg.norm(proj)):
+            return float("inf")
+        return float(s2 * np.sum((proj[ok] / sv[ok]) ** 2))
 
     def standard_errors(self, mn: Minimum) -> np.ndarray:
         d = np.diag(self.covariance(mn)[0])
@@ -273,7 +291,7 @@ class OEModel(LeastSquaresModel):
         def arx(yf, uf, m):
             X = np.column_stack([-yf[rows - i] for i in range(1, n + 1)]
                                 + [uf[rows - m - j] for j in range(nb)] + [np.ones(len(rows))])
-            coef, *_ = np.linalg.lstsq(X, yf[rows], rcond=None)
+            coef = lsq(X, yf[rows])
             r = yf[rows] - X @ coef
             return float(r @ r), coef[:n]
 
@@ -387,9 +405,103 @@ class OEModel(LeastSquaresModel):
         return sc
 
 
-def _r_factor(J: np.ndarray) -> np.ndarray:
+def lsq(X: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Linear least squares by the column-scaled normal equations (small, well-posed problems:
+    starting values and tests; J^T J avoids the threaded LAPACK factorization of the tall X)."""
+    cn = np.linalg.norm(X, axis=0)
+    cn = np.where(cn > 0, cn, 1.0)
+    Xs = X / cn
+    G = Xs.T @ Xs
+    G[np.diag_indices_from(G)] *= 1 + 1e-12
+    try:
+        return np.linalg.solve(G, Xs.T @ y) / cn
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(X, y, rcond=None)[0]
+
+
+def levenberg_marquardt(fj, x0: np.ndarray, lo: np.ndarray, hi: np.ndarray, *,
+                        max_nfev: int = 100, ftol: float = 1e-10, xtol: float = 1e-9):
+    """Minimize |r(x)|^2 for lo <= x <= hi; ``fj(x) -> (r, J)``, x scaled to order one.
+
+    Levenberg-Marquardt with Marquardt's diagonal scaling and Nielsen's damping update
+    (Madsen, Nielsen and Tingleff, "Methods for non-linear least squares problems", 2004,
+    Algorithm 3.16); bounds by projection, a coordinate at a bound with the gradient pointing
+    out held fixed for the step. Written here rather than calling
+    ``scipy.optimize.least_squares`` because that factors the whole N x p Jacobian (SVD) at
+    each iteration, while the steps need only the p x p normal matrix J^T J: a small cost on an
+    idle core, most of the fit's time when BLAS threads compete for busy cores. Returns (x,
+    info); the result is checked against least_squares in tests/test_identify.py.
+    """
+    x = np.clip(np.asarray(x0, float), lo, hi)
+    r, J = fj(x)
+    nfev = 1
+    cost = float(r @ r)
+    A, g = J.T @ J, J.T @ r
+    D = np.maximum(np.diag(A).copy(), 1e-12 * max(float(np.max(np.diag(A), initial=0)), 1e-300))
+    mu, nu = 1e-3, 2.0
+    status = "max_nfev"
+    while nfev < max_nfev:
+        free = ~(((x <= lo) & (g > 0)) | ((x >= hi) & (g < 0)))
+        if not np.any(free) or np.max(np.abs(g[free]) / np.sqrt(D[free])) <= 1e-12 * max(
+                np.sqrt(cost), 1e-300):
+            status = "gradient"
+            break
+        M = A[np.ix_(free, free)] + mu * np.diag(D[free])
+        try:
+            d = np.linalg.solve(M, -g[free])
+        except np.linalg.LinAlgError:
+            mu *= nu
+            nu *= 2
+            continue
+        step = np.zeros_like(x)
+        step[free] = d
+        xn = np.clip(x + step, lo, hi)
+        h = xn - x
+        if np.linalg.norm(h) <= xtol * (np.linalg.norm(x) + xtol):
+            status = "xtol"
+            break
+        rn, Jn = fj(xn)
+        nfev += 1
+        cn = float(rn @ rn)
+        pred = -(2 * h @ g + h @ A @ h)
+        rho = (cost - cn) / pred if pred > 0 else -1.0
+        if np.isfinite(cn) and rho > 0:
+            small = cost - cn <= ftol * cost
+            x, r, J, cost = xn, rn, Jn, cn
+            A, g = J.T @ J, J.T @ r
+            D = np.maximum(D, np.diag(A))
+            mu *= max(1 / 3, 1 - (2 * rho - 1) ** 3)
+            nu = 2.0
+            if small:
+                status = "ftol"
+                break
+        else:
+            mu *= nu
+            nu *= 2
+            if mu > 1e16:
+                status = "damping"
+                break
+    return x, {"status": status, "nfev": nfev}
+
+
+def r_factor(J: np.ndarray) -> np.ndarray:
+    """R of J = Q R by CholeskyQR2 (Yamamoto et al. 2015: as accurate as Householder QR for
+    cond(J) < 1e8, and only products J^T J on the tall matrix); Householder QR otherwise."""
     if J.shape[1] == 0:
         return np.zeros((0, 0))
+    cn = np.linalg.norm(J, axis=0)
+    cn = np.where(cn > 0, cn, 1.0)
+    Js = J / cn
+    try:
+        R1 = np.linalg.cholesky(Js.T @ Js).T
+        Q1 = Js @ np.linalg.inv(R1)
+        R2 = np.linalg.cholesky(Q1.T @ Q1).T
+        R = R2 @ R1
+        if np.all(np.isfinite(R)) and np.min(np.abs(np.diag(R))) > 1e-8 * np.max(np.abs(
+                np.diag(R))):
+            return R * cn
+    except np.linalg.LinAlgError:
+        pass
     return np.linalg.qr(J, mode="r")
 
 

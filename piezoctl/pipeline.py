@@ -128,28 +128,38 @@ def _done(ctx: Context, cb):
 
 # --- stages ------------------------------------------------------------------------------------
 def stage_identify(ctx: Context) -> dict:
-    """Section 3.1: output-error fits of the spec's experiments and the parameter box."""
+    """Section 3.1: output-error fits of the spec's experiments (frequency-domain fits for
+    ``kind: frf``) and the parameter box."""
     from piezoctl.data import load_experiment
+    from piezoctl.frf import load_frf
     from piezoctl.identify import Structure, identify
 
     s = ctx.spec
     if s.identify is None:
         raise InputError(f"{ctx.path}: the spec has no `identify` section")
-    exps = []
+    exps, holds = [], []
     for e in s.identify.experiments:
         f = Path(e.file)
         if not f.is_absolute():
             f = ctx.path.parent / f
-        exps.append(load_experiment(f, time_col=e.time_col, input_col=e.input_col,
-                                    output_col=e.output_col, header=e.header,
-                                    sample_rate=e.sample_rate, delimiter=e.delimiter,
-                                    u_offset=e.u_offset, y_offset=e.y_offset, units=e.units,
-                                    name=e.name, t_start=e.t_start, t_stop=e.t_stop))
+        if e.kind == "frf":
+            exps.append(load_frf(f, header=e.header, delimiter=e.delimiter,
+                                 freq_unit=e.freq_unit, magnitude=e.magnitude,
+                                 phase_unit=e.phase_unit, name=e.name))
+        else:
+            exps.append(load_experiment(f, time_col=e.time_col, input_col=e.input_col,
+                                        output_col=e.output_col, header=e.header,
+                                        sample_rate=e.sample_rate, delimiter=e.delimiter,
+                                        u_offset=e.u_offset, y_offset=e.y_offset,
+                                        units=e.units, name=e.name, t_start=e.t_start,
+                                        t_stop=e.t_stop))
+        holds.append(e.intersample or s.identify.intersample)
     st_ = s.identify.structure
     st = Structure(st_.num_order, st_.den_order, tuple(st_.zeros), dict(st_.fixed), st_.delay,
                    st_.offset)
     res = identify(exps, st, box_parameters=s.identify.box_parameters,
-                   margin_percent=s.identify.margin_percent, t0_max=s.identify.t0_max)
+                   margin_percent=s.identify.margin_percent, t0_max=s.identify.t0_max,
+                   intersample=holds, initial=s.identify.initial)
     doc = res.to_dict()
     ctx.extra_files += write_identify_outputs(ctx.out, res, plots=ctx.do_plots)
     for f in res.experiments:
@@ -164,17 +174,27 @@ def stage_identify(ctx: Context) -> dict:
 
 
 def write_identify_outputs(out: Path, res, plots: bool = True) -> list[Path]:
-    """Per experiment: CSV of measured against simulated output; plots of fits and residuals."""
+    """Per experiment: CSV of measured against simulated output (time records) or measured
+    against model response (frequency responses); plots of fits and residuals."""
     files = []
     for f in res.experiments:
         e = f.experiment
+        if f.kind == "frf":
+            files.append(atomic_write_csv(
+                out / f"identify_{f.name}.csv",
+                ["w_rad_s", "re_measured", "im_measured", "re_model", "im_model"],
+                [e.w, e.G.real, e.G.imag, f.y_hat.real, f.y_hat.imag]))
+            continue
         files.append(atomic_write_csv(out / f"identify_{f.name}.csv",
                                       ["time_s", "u", "y_measured", "y_model", "residual"],
                                       [e.t, e.u, e.y, f.y_hat, e.y - f.y_hat]))
-    if plots and res.experiments:
+    timed = [f for f in res.experiments if f.kind != "frf"]
+    if plots and timed:
+        from types import SimpleNamespace
+
         from piezoctl.plots import plot_identify
 
-        files += plot_identify(out, res)
+        files += plot_identify(out, SimpleNamespace(experiments=timed))  # time records only
     return files
 
 

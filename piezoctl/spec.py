@@ -86,13 +86,20 @@ class HKASettings(_Model):
 
 
 class ExperimentSpec(_Model):
-    """One measured experiment (CSV or TSV) for the identify stage."""
+    """One measured experiment for the identify stage: a time record (CSV or TSV) or, with
+    ``kind: frf``, frequency-response data (frequency with magnitude and phase, or real and
+    imaginary parts)."""
 
     file: str = Field(..., description="path, relative to the spec file")
+    kind: Literal["time", "frf"] = Field("time", description="time record, or frequency "
+                                                             "response (frf)")
     time_col: Optional[Union[int, str]] = Field(None, description="name or 0-based index; "
-                                                "none: give sample_rate")
-    input_col: Union[int, str] = Field(0, description="input u (name or 0-based index)")
-    output_col: Union[int, str] = Field(1, description="output y (name or 0-based index)")
+                                                "default: a column named time or t, else "
+                                                "give sample_rate")
+    input_col: Optional[Union[int, str]] = Field(None, description="input u (name or 0-based "
+                                                 "index; default: u or input, else 0)")
+    output_col: Optional[Union[int, str]] = Field(None, description="output y (default: y or "
+                                                  "output, else 1)")
     header: Optional[bool] = Field(None, description="true/false; default: detect")
     sample_rate: Optional[float] = Field(None, gt=0, description="Hz, when there is no time "
                                                                    "column")
@@ -103,8 +110,30 @@ class ExperimentSpec(_Model):
     y_offset: Union[float, str] = Field("first", description="as u_offset")
     t_start: Optional[float] = Field(None, description="use samples from this time (s)")
     t_stop: Optional[float] = Field(None, description="use samples up to this time (s)")
+    intersample: Optional[Literal["zoh", "foh"]] = Field(
+        None, description="this record's input between samples (default: identify.intersample)")
+    freq_unit: Optional[Literal["Hz", "rad/s"]] = Field(None, description="frf: frequency unit "
+                                                        "(default: from the header, else Hz)")
+    magnitude: Optional[Literal["linear", "dB"]] = Field(None, description="frf: magnitude "
+                                                         "(default: from the header, else "
+                                                         "linear)")
+    phase_unit: Optional[Literal["deg", "rad"]] = Field(None, description="frf: phase unit "
+                                                        "(default: from the header, else deg)")
     units: dict[str, str] = Field({}, description="recorded units, e.g. {u: V, y: um}")
     name: Optional[str] = None
+
+    @model_validator(mode="after")
+    def _kind_fields(self):
+        time_only = ("time_col", "input_col", "output_col", "sample_rate", "t_start", "t_stop",
+                     "intersample")
+        frf_only = ("freq_unit", "magnitude", "phase_unit")
+        bad = [k for k in (time_only if self.kind == "frf" else frf_only)
+               if getattr(self, k) is not None]
+        if self.kind == "frf" and (self.u_offset != "first" or self.y_offset != "first"):
+            bad += ["u_offset/y_offset"]
+        if bad:
+            raise ValueError(f"{', '.join(bad)}: not used by a kind: {self.kind} experiment")
+        return self
 
 
 class StructureSpec(_Model):
@@ -127,6 +156,12 @@ class IdentifySpec(_Model):
                                                 "(default: every estimated one but y0)")
     margin_percent: float = Field(0.0, ge=0, description="widen the hull by this percentage")
     t0_max: Optional[float] = Field(None, gt=0, description="upper bound of the delay, s")
+    intersample: Literal["zoh", "foh"] = Field(
+        "zoh", description="the input between samples: zoh (held, a DAQ or DSP output) or foh "
+                           "(linear)")
+    initial: Literal["auto", "rest", "estimate"] = Field(
+        "auto", description="initial state: auto (estimate it when the record does not start "
+                            "at rest), rest (u[0] held before the record), estimate")
 
 
 class PlantSpec(_Model):

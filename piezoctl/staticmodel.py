@@ -76,12 +76,16 @@ def fit_static(u: np.ndarray, y: np.ndarray, dt: float, t0_max: float,
     def delayed(t0):
         return simulate([1.0], [1.0], t0, u, dt, hold)
 
-    def solve(t0):
+    ym = float(np.mean(y))
+
+    def solve(t0):  # y = K x + c, closed form
         x = delayed(t0)
-        X = np.column_stack([x, np.ones_like(x)])
-        coef, *_ = np.linalg.lstsq(X, y, rcond=None)
-        r = y - X @ coef
-        return float(r @ r), coef, x, r
+        xc = x - x.mean()
+        sxx = float(xc @ xc)
+        K = float(xc @ (y - ym)) / sxx if sxx > 0 else 0.0
+        c = ym - K * float(x.mean())
+        r = y - K * x - c
+        return float(r @ r), (K, c), x, r
 
     M = int(np.floor(t0_max / dt + 1e-9))
     grid = [j * dt for j in range(M + 1)]
