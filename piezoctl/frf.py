@@ -265,34 +265,42 @@ class FRFModel(LeastSquaresModel):
         fixed = {j: float(st.fixed[nm]) for j, nm in enumerate(st.den_names) if nm in st.fixed}
         free = [j for j, _ in self.i_num]
         fixed_num = [j for j, nm in enumerate(st.num_names) if nm in st.fixed]
-        P = np.exp(1j * np.outer(self.w, t0s))                            # (nf, nt)
-        gg = float(np.sum(np.abs(self.g) ** 2))
-        cands = []
         for di, (den, origin) in enumerate(dens):
             den = den.copy()
             for j, v in fixed.items():
                 den[j + 1] = v
             dens[di] = (den, origin)
-            D = np.polyval(den, self.s) * self.sigma
-            B = np.array([np.polyval(self.basis[j], self.s) / D for j in free]).T
-            gt = self.g[:, None] * P                                      # g e^{j w t0}
-            if fixed_num:
-                Bk = sum(st.fixed[st.num_names[j]] * np.polyval(self.basis[j], self.s)
-                         for j in fixed_num) / D
-                gt = gt - Bk[:, None]
-            if B.size:
-                Gm = (B.conj().T @ B).real
-                rhs = (B.conj().T @ gt).real                              # (q, nt)
-                try:
-                    c = np.linalg.solve(Gm + 1e-14 * np.trace(Gm) * np.eye(len(free)), rhs)
-                except np.linalg.LinAlgError:
-                    continue
-                S = np.sum(np.abs(gt) ** 2, axis=0) - np.einsum("qt,qt->t", c, rhs)
-            else:
-                c = np.zeros((0, len(t0s)))
-                S = np.sum(np.abs(gt) ** 2, axis=0)
-            k = int(np.argmin(S))
-            cands.append((float(S[k]) / max(gg, 1e-300), di, float(t0s[k]), c[:, k], origin))
+        # all denominators and delays at once (real products: Re(H e^{j w t0}) = Hr c - Hi s)
+        Pc, Ps = np.cos(np.outer(self.w, t0s)), np.sin(np.outer(self.w, t0s))   # (nf, nt)
+        Dd = np.array([np.polyval(d, self.s) for d, _ in dens]) * self.sigma    # (nd, nf)
+        nums = np.array([np.polyval(self.basis[j], self.s) for j in free]).reshape(
+            len(free), len(self.w))
+        B = nums[None, :, :] / Dd[:, None, :]                                   # (nd, q, nf)
+        H = np.conj(B) * self.g
+        rhs = H.real @ Pc - H.imag @ Ps                                         # (nd, q, nt)
+        gg = float(np.sum(np.abs(self.g) ** 2))
+        S0 = np.full((len(dens), len(t0s)), gg)
+        if fixed_num:
+            Bk = sum(st.fixed[st.num_names[j]] * np.polyval(self.basis[j], self.s)
+                     for j in fixed_num)[None, :] / Dd                          # (nd, nf)
+            Hk = np.conj(Bk) * self.g
+            S0 = S0 + np.sum(np.abs(Bk) ** 2, axis=1)[:, None] - 2 * (Hk.real @ Pc
+                                                                       - Hk.imag @ Ps)
+            rhs = rhs - np.einsum("dqf,df->dq", np.conj(B), Bk).real[:, :, None]
+        cands = []
+        if free:
+            Gm = np.einsum("dqf,dpf->dqp", np.conj(B), B).real
+            Gm = Gm + 1e-14 * np.trace(Gm, axis1=1, axis2=2)[:, None, None] * np.eye(len(free))
+            c = np.linalg.solve(Gm, rhs)                                        # (nd, q, nt)
+            S = S0 - np.einsum("dqt,dqt->dt", c, rhs)
+        else:
+            c = np.zeros((len(dens), 0, len(t0s)))
+            S = S0
+        for di, (den, origin) in enumerate(dens):
+            k = int(np.argmin(S[di]))
+            if np.isfinite(S[di, k]):
+                cands.append((float(S[di, k]) / max(gg, 1e-300), di, float(t0s[k]),
+                              c[di, :, k], origin))
         cands.sort(key=lambda c: c[0])
         chosen = []
         for cand in cands:

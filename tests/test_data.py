@@ -61,3 +61,41 @@ def test_cli_bad_data_exit_2(tmp_path):
                         "time", "--input-col", "u", "--output-col", "y"], capture_output=True,
                        text=True, timeout=120)
     assert r.returncode == 2 and "is not a number" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("head", ["time,u,y", "t,input,output", "Time [s],U [V],Y [um]",
+                                  "y_um,t_s,u_v"])
+def test_columns_found_by_name_without_options(tmp_path, head):
+    rows = [(i * 1e-3, 1.0 if i > 10 else 0.0, 0.5 * i) for i in range(60)]
+    names = [h.strip().lower()[0] for h in head.split(",")]  # t, u or y
+    order = {"t": 0, "u": 1, "i": 1, "y": 2, "o": 2}
+    text = head + "\n" + "".join(",".join(str(r[order[n]]) for n in names) + "\n" for r in rows)
+    e = load_experiment(write(tmp_path, text))
+    assert e.dt == pytest.approx(1e-3) and e.n == 60
+    np.testing.assert_allclose(e.y, [0.5 * i for i in range(60)])
+    assert e.u[-1] == 1.0
+
+
+def test_header_without_known_names_says_which_column_is_missing(tmp_path):
+    p = write(tmp_path, "time,volts,um\n" + "".join(f"{i},{i % 2},{i}\n" for i in range(60)))
+    with pytest.raises(DataError, match="no input column named u or input"):
+        load_experiment(p)
+
+
+def test_comments_blank_lines_quotes_and_semicolons(tmp_path):
+    lines = ["# a comment", "", '"time";"u";"y"'] + [
+        (f"{i * 1e-3};{1.0 if i > 10 else 0.0};{0.5 * i}" if i != 30 else
+         f'"{i * 1e-3}";"1.0";"{0.5 * i}"') for i in range(60)]
+    lines.insert(20, "")
+    lines.insert(30, "# another")
+    e = load_experiment(write(tmp_path, "\n".join(lines) + "\n"))
+    assert e.n == 60
+    np.testing.assert_allclose(e.y, [0.5 * i for i in range(60)])
+
+
+def test_error_line_numbers_count_comments_and_blank_lines(tmp_path):
+    text = "# c\ntime,u,y\n\n" + "".join(f"{i * 1e-3},{i % 2},{'inf' if i == 40 else i}\n"
+                                         for i in range(60))
+    p = write(tmp_path, text)
+    with pytest.raises(DataError, match=r":44: column 2 \(output\): 'inf' is not a finite"):
+        load_experiment(p)
