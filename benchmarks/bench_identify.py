@@ -68,7 +68,11 @@ def zoh_filter(b1, b0, a1, a0, t0, dt):
     return b, a, m
 
 
+CALLS = [0]
+
+
 def plain_simulate(p, u, dt):
+    CALLS[0] += 1
     b1, b0, a1, a0, t0, y0 = p
     b, a, m = zoh_filter(b1, b0, a1, a0, max(t0, 0.0), dt)
     w = np.concatenate([np.zeros(m), u[:len(u) - m]])
@@ -104,12 +108,17 @@ def bench_fit():
         t = time.perf_counter()
         f = fit_experiment(e)
         tp.append(time.perf_counter() - t)
+        CALLS[0] = 0
         t = time.perf_counter()
         r = plain_fit(e.u, e.y, e.dt)
         tr.append(time.perf_counter() - t)
     sp = float(np.sum((e.y - f.y_hat) ** 2))
     print(f"fit ({e.n} samples, {DATA.name}): piezoctl {min(tp):.3f} s (cost {sp:.6g}, "
-          f"{f.nfev} model evaluations), plain scipy {min(tr):.3f} s (cost {2 * r.cost:.6g})")
+          f"{f.nfev} model evaluations with Jacobian, plus the grid), plain scipy "
+          f"{min(tr):.3f} s (cost {2 * r.cost:.6g}, {CALLS[0]} simulations, "
+          f"{1e3 * min(tr) / CALLS[0]:.2f} ms each)")
+    print(f"BLAS threads: OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}"
+          f" (busy cores slow the reference's LAPACK calls most)")
     print(f"ratio piezoctl / plain scipy fit: {min(tp) / min(tr):.2f} (goal <= 5)")
 
 

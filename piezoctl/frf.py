@@ -336,6 +336,25 @@ class FRFModel(LeastSquaresModel):
         return {"K": float(K[k]), "K_se": se, "t0": float(t0s[k]), "cost": cost}
 
 
+def _resolution_notes(w: np.ndarray, poles: np.ndarray) -> list[str]:
+    """A lightly damped pole whose half-power width (2 |Re p|) is narrower than the sweep's
+    spacing there is seen at one or two points: its damping's standard error is a
+    linearization and may be optimistic (methods notes sec. 3: spacing below 0.28 zeta)."""
+    out = []
+    for p in poles[np.imag(poles) > 0]:
+        wn = abs(p)
+        i = int(np.clip(np.searchsorted(w, wn), 1, len(w) - 1))
+        spacing = float(w[i] - w[i - 1])
+        width = 2 * abs(p.real)
+        if wn < w[-1] and wn > w[0] and spacing > width:
+            out.append(f"the sweep's spacing near the resonance at {wn:.4g} rad/s "
+                       f"({spacing:.3g} rad/s) is wider than its half-power width "
+                       f"({width:.3g} rad/s): the damping's standard error is a "
+                       f"linearization at one or two points and may be optimistic; a finer "
+                       f"sweep there resolves it")
+    return out
+
+
 def fit_frf(frd: FrequencyResponse, st: Structure | None = None, *,
             t0_max: float | None = None, n_starts: int = 3):
     """Frequency-domain fit of one frequency response, with the determinacy report of
@@ -371,6 +390,7 @@ def fit_frf(frd: FrequencyResponse, st: Structure | None = None, *,
     note = idm._alternatives_note(model, alt)
     if note:
         notes.append(note)
+    notes += _resolution_notes(frd.w, poles)
     params, derived, dyn_ok = idm._report(model, st, alt, dyn_ok, notes)
     if dyn_ok:
         gain = derived["static_gain"]

@@ -1,6 +1,7 @@
 # Section 3.1 then 3.2: identify the plant family from the step experiments in specs/data/
-# (simulated bimorph: hysteresis, creep, 0.2 ms delay, 10 nm noise, 20 kHz; regenerate them
-# with `python -m piezoctl.bimorph`), then run the paper's design on the identified box.
+# (simulated bimorph: held input, hysteresis, creep, 0.2 ms delay, 10 nm noise, 20 kHz;
+# regenerate them with `python -m piezoctl.bimorph`), then run the paper's design on the
+# identified box.
 name: paper-identify
 seed: 1
 
@@ -18,6 +19,8 @@ identify:
     zeros: [39850]           # the zero of eq. (10), held fixed
   box_parameters: [k, a0, a1]  # the delay is estimated too (reported), the family keeps 0.2 ms
   margin_percent: 0
+  intersample: zoh           # the steps are held between samples (a DAQ output)
+  initial: auto              # estimate the initial state of a record that does not start at rest
 
 plant:                       # eq. (10) on the identified box
   family: "k*(s+39850)/(s^2+a1*s+a0)*exp(-0.0002*s)"
