@@ -54,6 +54,7 @@ DYN_LEVEL = 0.999
 REST_LEVEL = 0.999
 INITIAL = ("auto", "rest", "estimate")
 SECONDARY_NFEV = 40   # evaluations for starts after the best one and for branch starts
+RESIDUAL_CORRELATION = 0.5
 
 
 @dataclass
@@ -94,6 +95,7 @@ class ExperimentFit:
     excitation: dict = field(default_factory=dict)
     static: dict = field(default_factory=dict)
     nfev: int = 0
+    residual_autocorrelation: float | None = None
     y_hat: np.ndarray = field(repr=False, default=None)
     experiment: object = field(repr=False, default=None)
 
@@ -113,6 +115,7 @@ class ExperimentFit:
                 "excitation": self.excitation, "alternatives": self.alternatives,
                 "model": self.model, "notes": self.notes, "offsets": self.offsets,
                 "model_evaluations": self.nfev,
+                "residual_autocorrelation": self.residual_autocorrelation,
                 "units": dict(getattr(self.experiment, "units", None) or {})}
 
 
@@ -347,6 +350,12 @@ def fit_experiment(exp: Experiment, st: Structure | None = None, *, t0_max: floa
         d = derived["effective_delay"]
         notes.append(f"determined by these data: the effective delay t0 - b1/b0 = "
                      f"{d.value:.6g} ± {d.se:.2g} s")
+    res = y - yhat
+    rho = float(res[1:] @ res[:-1] / (res @ res)) if res @ res > 0 else 0.0
+    if rho > RESIDUAL_CORRELATION:
+        notes.append(f"the residual is correlated in time (lag-1 autocorrelation {rho:.2f}): "
+                     f"the standard errors assume white noise and describe the noise only, "
+                     f"not the structure error (hysteresis, creep, unmodelled dynamics)")
     undetermined = [n for n, pe in params.items() if not pe.determined]
     if undetermined:
         notes.append("not determined by these data: " + ", ".join(undetermined))
@@ -359,8 +368,8 @@ def fit_experiment(exp: Experiment, st: Structure | None = None, *, t0_max: floa
         model=st.expression(vals), notes=notes,
         offsets={"u": exp.u_offset, "y": exp.y_offset}, kind="time", intersample=intersample,
         initial=used_initial, derived=derived, alternatives=alt.to_dict(model.names),
-        excitation=exc.to_dict(), static=static.to_dict(), nfev=int(nfev), y_hat=yhat,
-        experiment=exp)
+        excitation=exc.to_dict(), static=static.to_dict(), nfev=int(nfev),
+        residual_autocorrelation=rho, y_hat=yhat, experiment=exp)
 
 
 # --- across records ----------------------------------------------------------------------------

@@ -6,15 +6,17 @@ when the record does not start at rest, a free response (the initial state as nu
 parameters: ``q(z^-1)/a(z^-1)`` applied to an impulse, q of degree n-1, a bijection with x(0)).
 The fit minimizes ``S(theta) = sum_k (y[k] - y_model[k])^2`` by Levenberg-Marquardt on the normal
 equations (``levenberg_marquardt``; bounds a_j >= 0 and 0 <= t0 <= t0_max) with the exact
-Jacobian.
+Jacobian: numerator sensitivities are the responses of the basis polynomials (the output is linear
+in them), denominator and delay sensitivities come from complex steps through the discretization
+and the chain rule through ``lfilter`` (``piezoctl.sampled``).
 
 Starting points (variable projection, Golub and Pereyra 1973): the output is linear in the
 numerator coefficients and y0, so for each candidate denominator and whole-sample delay m the
 best numerator is a small linear least-squares problem. All delays 0..M are solved at once
 (prefix sums of the basis responses' products and a correlation with y). Candidate
-denominators: a (natural frequency, damping) grid, plus the poles of an equation-error (ARX)
-fit ``y[k] + sum alpha_i y[k-i] = sum beta_j u[k-m-j] + c`` for every m (exact for noiseless
-records, and inside the basin of the lightly damped resonances that defeat a coarse grid).
+denominators: a (natural frequency, damping) grid, plus the poles of equation-error (ARX) fits
+refined by Steiglitz-McBride iterations (close to the output-error minimum at low noise, inside
+the narrow basin of a lightly damped resonance that a coarse grid misses).
 
 Standard errors: ``cov = s^2 (J^T J)^-1``, ``s^2 = S / (N - p)`` (as tfest), from the Jacobian at
 the minimum, directions the data do not inform (singular values below 1e-12 of the largest)

@@ -11,14 +11,17 @@ import sys
 
 import numpy as np
 import pytest
+from hypothesis import example, given, settings
+from hypothesis import strategies as hs
 from independent import play, response, signals
 from scipy.linalg import expm as scipy_expm
 from scipy.optimize import least_squares
+from scipy.signal import cont2discrete, dlsim, lfilter, tf2ss
 
 from piezoctl.data import Experiment, load_experiment
 from piezoctl.identify import Structure, fit_experiment
 from piezoctl.oefit import OEModel, levenberg_marquardt
-from piezoctl.sampled import expm, simulate
+from piezoctl.sampled import discretize, expm, simulate
 
 FS = 20000.0
 K, A1, A0, Z = 430.0, 52.0, 2.12e7, 39850.0
@@ -38,6 +41,47 @@ def test_sampled_response_is_exact(hold):
             ref = response(u, FS, num, den, t0, hold)
             y = simulate(num, den, t0, u, dt, hold)
             assert np.abs(y - ref).max() <= 1e-12 * np.abs(ref).max(), (num, t0)
+
+
+@settings(max_examples=40, deadline=None)
+@given(order=hs.integers(1, 3), logw=hs.floats(1.0, 4.5), zeta=hs.floats(0.003, 2.0),
+       proper=hs.booleans(), hold=hs.sampled_from(["zoh", "foh"]), seed=hs.integers(0, 99))
+@example(order=2, logw=3.66, zeta=0.0057, proper=False, hold="zoh", seed=0)  # the paper's mode
+@example(order=3, logw=4.0, zeta=1.0, proper=True, hold="zoh", seed=0)  # found by hypothesis
+def test_whole_sample_discretization_matches_cont2discrete(order, logw, zeta, proper, hold,
+                                                          seed):
+    # f = 0: scipy.signal.cont2discrete (ZOH or FOH) is an independent implementation; the two
+    # discrete transfer functions must have the same impulse response (to rounding: a biproper
+    # numerator of size den(0) puts a feedthrough of 1e8 beside terms 1e9 times smaller).
+    # cont2discrete gets the system in time units of one sample (s = s'/dt, an exact change of
+    # variable) and in state-space form, and its impulse response is the state recursion
+    # (dlsim): on the raw polynomials, or converted back to a transfer function (eigenvalues of
+    # a double pole are only sqrt(eps) accurate), it was off by 6e-6 on the pinned double-pole
+    # example, where DOP853 at rtol 1e-13 agreed with piezoctl to 1e-14
+    rng = np.random.default_rng(seed)
+    wn = 10 ** logw
+    if order == 1:
+        poles = [-wn]
+    elif zeta < 1:
+        p = complex(-zeta * wn, wn * np.sqrt(1 - zeta ** 2))
+        poles = [p, p.conjugate()]
+    else:
+        r = np.sqrt(zeta ** 2 - 1)
+        poles = [-wn * (zeta - r), -wn * (zeta + r)]
+    poles = poles + [-wn * 1.7] * (order - 2)
+    den = np.real(np.poly(poles))
+    num = rng.standard_normal(order + (1 if proper else 0)) * den[-1]
+    dt = 1 / FS
+    b, a = discretize(num, den, 0.0, dt, hold)
+    nd = len(den) - 1
+    den_s = den * dt ** np.arange(nd + 1)
+    num_s = num * dt ** np.arange(nd + 1 - len(num), nd + 1)
+    Ad, Bd, Cd, Dd, _ = cont2discrete(tf2ss(num_s, den_s), 1.0, method=hold)
+    imp = np.zeros(200)
+    imp[0] = 1.0
+    ours = lfilter(b[0, 0], a[0], imp)
+    ref = dlsim((Ad, Bd, Cd, Dd, 1.0), imp)[1][:, 0]
+    assert np.abs(ours - ref).max() <= 1e-8 * max(np.abs(ref).max(), 1e-300)
 
 
 def test_expm_matches_scipy():
