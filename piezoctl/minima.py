@@ -16,7 +16,9 @@ Where the alternatives come from:
 - the zero/delay branches of ``(b1 s + b0) e^{-t0 s}``: a response sampled at a finite rate
   cannot tell ``(1 + tau s)`` from ``e^{tau s}`` (both add the same first-order lead), so
   (b1, t0), (-b1, t0 - 2 b1/b0) and (0, t0 - b1/b0) share the effective delay t0 - b1/b0 and
-  are started from explicitly.
+  are started from explicitly. When a kept minimum has the zero on the other side, b1 and t0
+  are both reported not separately determined (the sign of the zero and the split between
+  zero and delay are open), whatever their spread in standard errors.
 """
 
 from __future__ import annotations
@@ -88,7 +90,7 @@ def same_minimum(a, b, se: np.ndarray) -> bool:
     return bool(np.all(d <= tol))
 
 
-def search(model, minima: list, se_of, extra_starts=None, max_nfev: int = 40) -> Alternatives:
+def search(model, minima: list, se_of, max_nfev: int = 40) -> Alternatives:
     """Refine the branch starts of the best minimum, then keep every distinct minimum within the
     indifference threshold.
 
@@ -98,7 +100,7 @@ def search(model, minima: list, se_of, extra_starts=None, max_nfev: int = 40) ->
     """
     found = list(minima)
     best = min(found, key=lambda m: m.cost)
-    starts = branch_starts(model.names, best.theta, model.t0_max) + list(extra_starts or [])
+    starts = branch_starts(model.names, best.theta, model.t0_max)
     for th, lab in starts:
         found.append(model.refine(th, lab, max_nfev=max_nfev))
     best = min(found, key=lambda m: m.cost)

@@ -68,9 +68,6 @@ class Structure:
         return [n for n in self.all_names if n not in self.fixed
                 and (n != "t0" or self.delay) and (n != "y0" or self.offset)]
 
-    def is_free(self, name: str) -> bool:
-        return name in self.names
-
     def full(self, theta) -> dict:
         vals = dict(zip(self.names, map(float, theta)))
         for n in self.all_names:
@@ -117,9 +114,3 @@ class Structure:
         rate cannot tell (1 + tau s) from e^{tau s}: both add the same low-frequency lag)."""
         return (self.free_degree >= 1 and not self.zeros and {"b1", "b0"} <= set(self.names)
                 and "t0" in self.names)
-
-    def effective_delay(self, vals: dict) -> float:
-        """t0 - b1/b0: the delay of the low-frequency phase that the numerator's zero and the
-        dead time produce together (first order in s: (b1 s + b0) e^{-t0 s} ~ b0 e^{-(t0 -
-        b1/b0) s})."""
-        return vals["t0"] - vals["b1"] / vals["b0"] if vals["b0"] != 0 else float("nan")
