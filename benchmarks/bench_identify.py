@@ -9,7 +9,8 @@
     (ZOH with a fractional delay: two matrix exponentials and ``lfilter`` per evaluation),
     ``least_squares`` with its default finite-difference Jacobian from 27 starts (3 natural
     frequencies x 3 damping ratios x 3 delays), the numerator and offset of each start by
-    linear least squares; the best of the 27.
+    linear least squares; the best of the 27. Also printed: the same with ``least_squares``
+    run only from the best start (a cheaper, less safe reference).
 Goal (issue 8): (a) within 5x of (b). Both are timed in the same process, interleaved, best of
 ``REPEAT``; the costs reached are printed too.
 
@@ -79,8 +80,10 @@ def plain_simulate(p, u, dt):
     return lfilter(b, a, w) + y0
 
 
-def plain_fit(u, y, dt):
-    best = None
+def plain_fit(u, y, dt, refine_all: bool = True):
+    """27 starts (numerator and offset by linear least squares); least_squares from every one
+    (``refine_all``) or only from the best."""
+    starts = []
     for wn in (2e3, 5e3, 1.2e4):
         for z in (0.01, 0.1, 0.5):
             for t0 in (0.0, 2 * dt, 5 * dt):
@@ -90,20 +93,25 @@ def plain_fit(u, y, dt):
                                      np.ones_like(y)])
                 (b1, b0, y0), *_ = np.linalg.lstsq(X, y, rcond=None)
                 p0 = np.array([b1, b0, a1, a0, t0, y0])
-                sc = np.where(np.abs(p0) > 0, np.abs(p0), 1.0)
-                sc[4], sc[5] = dt, max(np.std(y), 1e-12)
-                r = least_squares(lambda x: plain_simulate(x * sc, u, dt) - y, p0 / sc,
-                                  bounds=([-np.inf, -np.inf, 0, 0, 0, -np.inf],
-                                          [np.inf, np.inf, np.inf, np.inf, 50.0, np.inf]))
-                if best is None or r.cost < best.cost:
-                    best = r
+                starts.append((float(np.sum((X @ [b1, b0, y0] - y) ** 2)), p0))
+    if not refine_all:
+        starts = [min(starts, key=lambda s: s[0])]
+    best = None
+    for _, p0 in starts:
+        sc = np.where(np.abs(p0) > 0, np.abs(p0), 1.0)
+        sc[4], sc[5] = dt, max(np.std(y), 1e-12)
+        r = least_squares(lambda x: plain_simulate(x * sc, u, dt) - y, p0 / sc,
+                          bounds=([-np.inf, -np.inf, 0, 0, 0, -np.inf],
+                                  [np.inf, np.inf, np.inf, np.inf, 50.0, np.inf]))
+        if best is None or r.cost < best.cost:
+            best = r
     return best
 
 
 # --- timing -----------------------------------------------------------------------------------
 def bench_fit():
     e = load_experiment(DATA)
-    tp, tr = [], []
+    tp, tr, t1 = [], [], []
     for _ in range(REPEAT):
         t = time.perf_counter()
         f = fit_experiment(e)
@@ -112,14 +120,20 @@ def bench_fit():
         t = time.perf_counter()
         r = plain_fit(e.u, e.y, e.dt)
         tr.append(time.perf_counter() - t)
+        calls = CALLS[0]
+        t = time.perf_counter()
+        r1 = plain_fit(e.u, e.y, e.dt, refine_all=False)
+        t1.append(time.perf_counter() - t)
     sp = float(np.sum((e.y - f.y_hat) ** 2))
     print(f"fit ({e.n} samples, {DATA.name}): piezoctl {min(tp):.3f} s (cost {sp:.6g}, "
           f"{f.nfev} model evaluations with Jacobian, plus the grid), plain scipy "
-          f"{min(tr):.3f} s (cost {2 * r.cost:.6g}, {CALLS[0]} simulations, "
-          f"{1e3 * min(tr) / CALLS[0]:.2f} ms each)")
+          f"{min(tr):.3f} s (cost {2 * r.cost:.6g}, {calls} simulations, "
+          f"{1e3 * min(tr) / calls:.2f} ms each); plain scipy refining only the best of the 27 "
+          f"starts {min(t1):.3f} s (cost {2 * r1.cost:.6g})")
     print(f"BLAS threads: OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}"
           f" (busy cores slow the reference's LAPACK calls most)")
-    print(f"ratio piezoctl / plain scipy fit: {min(tp) / min(tr):.2f} (goal <= 5)")
+    print(f"ratio piezoctl / plain scipy fit: {min(tp) / min(tr):.3f} (goal <= 5); against the "
+          f"single-refinement variant: {min(tp) / min(t1):.2f}")
 
 
 def bench_load(rows: int = 2_000_000):
