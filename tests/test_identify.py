@@ -20,7 +20,7 @@ from scipy.signal import cont2discrete, dlsim, lfilter, tf2ss
 
 from piezoctl.data import Experiment, load_experiment
 from piezoctl.identify import Structure, fit_experiment
-from piezoctl.oefit import OEModel, levenberg_marquardt
+from piezoctl.oefit import OEModel, levenberg_marquardt, r_factor
 from piezoctl.sampled import discretize, expm, simulate
 
 FS = 20000.0
@@ -134,6 +134,17 @@ def test_levenberg_marquardt_reaches_least_squares_minimum():
                       bounds=(m.lower / sc, m.upper / sc), xtol=1e-12, ftol=1e-12)
     assert m.cost(z * sc) <= 2 * r.cost * (1 + 1e-9)
     assert np.allclose(z * sc, r.x * sc, rtol=1e-6)
+
+
+def test_r_factor_matches_householder_qr():
+    # CholeskyQR2 on a badly scaled Jacobian (columns 1e-6 to 1e7) against numpy's QR
+    rng = np.random.default_rng(6)
+    J = rng.standard_normal((3000, 6)) * np.logspace(-6, 7, 6)
+    J[:, 5] += 1e3 * J[:, 4]  # correlated columns, cond about 1e4 after scaling
+    R = r_factor(J)
+    Rh = np.linalg.qr(J, mode="r")
+    cn = np.linalg.norm(J, axis=0)  # each column relative to its own size
+    np.testing.assert_allclose(np.abs(R) / cn, np.abs(Rh) / cn, rtol=0, atol=1e-10)
 
 
 def quasi_static_slope(e):
