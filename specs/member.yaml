@@ -21,6 +21,7 @@ weight:
 pid:
   bounds: {kp: [0, 2], ki: [0, 2000], kd: [0, 1.0e-3], tau: [1.0e-6, 1.0e-2]}
   margin_bound: auto
+  window: 0.03               # simulated window of a candidate (the modal envelope covers the rest)
   pade_order: 2
   hka: {n_samples: 50, n_best: 3, alpha: 0.3, max_iter: 100}
 
