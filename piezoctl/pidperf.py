@@ -28,6 +28,7 @@ from piezoctl.timedesign import (FIGURE, OBJECTIVES, Requirements, TimeCost, Tim
                                  best_start, plant_arrays, run_phase, smallest_ws_norm)
 
 KD_LOG_FLOOR = 1e-6  # kd searched in log scale from kd_max * 1e-6 (that end is a PI in effect)
+PREFER_PI = 0.01     # keep the PI unless the PID's worst figure is more than 1 % better
 
 
 @dataclass
@@ -199,6 +200,10 @@ def design_pid_performance(nominal: DelayTF, W1: DelayTF, family: Family, box: B
                          "nor a PID search")
     chosen = min(phases.values(), key=lambda p: (not p.feasible, p.violation if not p.feasible
                                                 else p.worst))
+    pi = phases.get("PI")
+    if chosen.structure == "PID" and pi is not None and pi.feasible and \
+            pi.worst <= chosen.worst * (1 + PREFER_PI):
+        chosen = pi   # the simpler controller when the derivative buys (almost) nothing
     return _certify(chosen, phases, objective, nominal, W1, family, box, F, req_final,
                     settings, margin_bound, wsb, ws_info, reason, inner, factory, seed, compare,
                     design_margin)
