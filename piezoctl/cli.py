@@ -518,3 +518,92 @@ def export_cmd(spec: Path = typer.Argument(..., help="Design spec (YAML) with an
                               designs=design or None)
     if json_out:
         _emit_json(doc)
+
+
+# --- closed loop on the nonlinear actuator (issue 10) ------------------------------------------
+@app.command()
+@guarded
+def simulate(spec: Path = typer.Argument(..., help="Design spec (YAML); its `simulate` section "
+                                                   "is optional (defaults: the bimorph, all "
+                                                   "scenarios)."),
+             out: Optional[Path] = OUT_OPT, seed: Optional[int] = SEED_OPT,
+             json_out: bool = JSON_OPT,
+             scenario: List[str] = typer.Option([], "--scenario", help="Run only this "
+                                                "scenario (repeatable): step, "
+                                                "operating_points, sine, creep."),
+             no_plots: bool = typer.Option(False, "--no-plots", help="Skip the figures.")):
+    """The designed controllers on the nonlinear actuator (Bouc-Wen hysteresis, creep,
+    saturation, operating points) -> simulation.json; exit 1 if the primary design does not
+    meet the performance spec there."""
+    from piezoctl import pipeline
+    from piezoctl.errors import InputError
+    from piezoctl.scenarios import SCENARIOS
+
+    bad = [s for s in scenario if s not in SCENARIOS]
+    if bad:
+        raise InputError(f"--scenario: unknown {', '.join(map(repr, bad))}; expected one of "
+                         f"{', '.join(SCENARIOS)}")
+    doc = pipeline.run_simulate(spec, out=out, seed=seed, quiet=json_out,
+                                plots=False if no_plots else None,
+                                scenarios=list(scenario) or None)
+    if json_out:
+        _emit_json(doc)
+    else:
+        _simulation_tables(doc)
+    raise typer.Exit(0 if doc["primary_meets_spec"] in (True, None) else 1)
+
+
+def _simulation_tables(doc: dict):
+    from rich.table import Table
+
+    st = doc["settings"]
+    sc = doc["scenarios"]
+    loop = (f"sampled at {1 / st['period']:g} Hz" if st["loop"] == "sampled" else
+            f"continuous (step {st['step']:.3g} s, converged: {st['converged']})")
+    t = Table(title=f"nonlinear actuator, {loop}", title_justify="left")
+    t.add_column("design")
+    cols = []
+    if "step" in sc:
+        cols += [("step ts ms", lambda n: _ms(sc["step"]["designs"][n]["settling_time"])),
+                 ("step OS %", lambda n: f"{sc['step']['designs'][n]['overshoot']:.2f}")]
+    if "operating_points" in sc:
+        def worst(n):
+            w = sc["operating_points"]["designs"][n]["worst_settling_time"]
+            return f"{_ms(w['value'])} ({w['voltage']:g} V {w['direction']})"
+        def worst_os(n):
+            return f"{sc['operating_points']['designs'][n]['worst_overshoot']['value']:.2f}"
+        cols += [("worst op. point ts ms", worst), ("op. OS %", worst_os)]
+    if "sine" in sc:
+        for i, f in enumerate(sc["sine"]["frequencies"]):
+            cols.append((f"loop {f:g} Hz nm (%)",
+                         lambda n, i=i: "{:.1f} ({:.3f})".format(
+                             sc["sine"]["designs"][n][i]["width_um"] * 1e3,
+                             sc["sine"]["designs"][n][i]["width_percent"])))
+    if "creep" in sc:
+        def drift(n):
+            return f"{sc['creep']['designs'][n]['drift_um'] * 1e3:.2f}"
+        cols.append(("creep drift nm", drift))
+    cols.append(("meets", lambda n: {True: "yes", False: "no", None: "-"}[
+        doc["meets_spec"].get(n)]))
+    for c, _ in cols:
+        t.add_column(c)
+    for n in doc["designs"]:
+        t.add_row(n, *[fn(n) for _, fn in cols])
+    if "sine" in sc or "creep" in sc:
+        row = ["open_loop"]
+        for c, _ in cols:
+            if c.startswith("loop"):
+                i = [x for x, _ in cols if x.startswith("loop")].index(c)
+                o = sc["sine"]["open_loop"][i]
+                row.append(f"{o['width_um'] * 1e3:.0f} ({o['width_percent']:.2f})")
+            elif c.startswith("creep"):
+                row.append(f"{sc['creep']['open_loop']['drift_um'] * 1e3:.1f}")
+            else:
+                row.append("")
+        t.add_row(*row)
+    _stderr().print(t)
+
+
+def _ms(x) -> str:
+    x = float(x)
+    return f"{x * 1e3:.3f}" if x == x and abs(x) != float("inf") else "not settled"

@@ -463,6 +463,11 @@ def run_design(spec_path, out=None, seed=None, quiet=False, plots=None) -> tuple
         if problems:
             raise InputError("; ".join(problems))
 
+    if s.simulate is not None:
+        from piezoctl.scenarios import check_simulate_section
+
+        check_simulate_section(s)  # fail before the design, not after
+
     def all_stages():
         if s.identify is not None:
             docs["identify"] = stage_identify(ctx)
@@ -475,6 +480,8 @@ def run_design(spec_path, out=None, seed=None, quiet=False, plots=None) -> tuple
         docs["verify"] = stage_verify(ctx)
         if s.implementation is not None:
             docs["implement"] = stage_implement(ctx)
+        if s.simulate is not None:  # issue 10: the nonlinear actuator in closed loop
+            docs["simulate"] = stage_simulate(ctx, in_design=True)
 
     _with_progress(ctx, all_stages)
     files = [ctx.out / ARTIFACT[k] for k in docs] + ctx.extra_files + write_tables(ctx, docs)
@@ -554,6 +561,18 @@ def combine(ctx: Context, docs: dict) -> dict:
             res["meets_spec"] = False
         elif res["meets_spec"]:
             res["meets_spec_reason"] += "; " + why
+    res["simulate"] = None
+    if "simulate" in docs:  # issue 10: joins meets_spec only with simulate.gate: true
+        from piezoctl.scenarios import summary as simulate_summary
+
+        res["simulate"], ok, why = simulate_summary(docs["simulate"])
+        if res["simulate"]["gate"]:
+            if not ok:
+                res["meets_spec_reason"] = ("; ".join([res["meets_spec_reason"], why])
+                                            if not res["meets_spec"] else why)
+                res["meets_spec"] = False
+            elif res["meets_spec"]:
+                res["meets_spec_reason"] += "; " + why
     return res
 
 
@@ -636,3 +655,25 @@ def run_export(spec_path, out=None, seed=None, quiet=False, formats=("json", "c"
                designs=None) -> dict:
     ctx = open_context(spec_path, out, seed, quiet)
     return _with_progress(ctx, lambda: stage_export(ctx, formats, designs))
+
+
+# --- closed loop on the nonlinear actuator (issue 10) ------------------------------------------
+ARTIFACT.update({"simulate": "simulation.json"})
+
+
+def stage_simulate(ctx: Context, scenarios=None, in_design: bool = False) -> dict:
+    """The designs on the nonlinear actuator: step, operating points, hysteresis, creep
+    (piezoctl.scenarios)."""
+    from piezoctl.scenarios import stage_simulate as run
+
+    return run(ctx, scenarios, in_design)
+
+
+STAGE_FUNCS.update({"simulate": stage_simulate})
+
+
+def run_simulate(spec_path, out=None, seed=None, quiet=False, plots=None,
+                 scenarios=None) -> dict:
+    ctx = open_context(spec_path, out, seed, quiet)
+    ctx.plots = plots
+    return _with_progress(ctx, lambda: stage_simulate(ctx, scenarios))

@@ -359,6 +359,117 @@ def implementation_section_problems(impl: "ImplementationSpec") -> list[str]:
     return out
 
 
+class ActuatorPointSpec(_Model):
+    """The mechanics (k, a0, a1) of the actuator at one operating point and step direction."""
+
+    voltage: float = Field(..., description="operating point, V")
+    direction: Literal["up", "down"]
+    k: float = Field(..., gt=0)
+    a0: float = Field(..., gt=0)
+    a1: float = Field(..., gt=0)
+
+
+class ActuatorSpec(_Model):
+    """The nonlinear actuator of the closed-loop validation (issue 10); every parameter left out
+    is the simulated bimorph's (piezoctl.bimorph.Bimorph)."""
+
+    k: Optional[float] = Field(None, description="mechanics gain (nominal); bimorph: 410")
+    a0: Optional[float] = Field(None, description="bimorph: 2.08e7")
+    a1: Optional[float] = Field(None, description="bimorph: 57.5")
+    zero: Optional[float] = Field(None, description="rad/s; bimorph: 39850")
+    delay: Optional[float] = Field(None, ge=0, description="sensor delay, s; bimorph: 2e-4")
+    noise: Optional[float] = Field(None, ge=0, description="sensor noise standard deviation, "
+                                   "um; bimorph: 0.01")
+    hysteresis: Optional[bool] = Field(None, description="Bouc-Wen on (bimorph: true)")
+    alpha: Optional[float] = Field(None, description="Bouc-Wen alpha; bimorph: 0.12")
+    beta: Optional[float] = Field(None, description="Bouc-Wen beta, 1/V; bimorph: 0.015")
+    gamma: Optional[float] = Field(None, description="Bouc-Wen gamma, 1/V; bimorph: 0.005")
+    creep: Optional[bool] = Field(None, description="creep on (bimorph: true)")
+    creep_gain: Optional[float] = Field(None, ge=0, description="bimorph: 0.03")
+    creep_tau: Optional[float] = Field(None, gt=0, description="s; bimorph: 0.3")
+    mechanics: Literal["point", "nominal"] = Field(
+        "point", description="point: (k, a0, a1) held at the operating point's value for the "
+                             "run's step direction (`points`; a sine takes the mean of up and "
+                             "down); nominal: the actuator's k, a0, a1 everywhere")
+    points: Optional[list[ActuatorPointSpec]] = Field(
+        None, description="(k, a0, a1) per operating point and direction (default: the "
+                          "bimorph's PAPER_POINTS at 0, 40, 80 V)")
+    hysteresis_state: Literal["ascending", "reset"] = Field(
+        "ascending", description="Bouc-Wen state at rest at an operating point: reached by a "
+                                 "monotone rise from 0 V (ascending), or 0 (reset, the "
+                                 "bimorph's convention for its recorded steps)")
+
+
+class StepScenarioSpec(_Model):
+    amplitude: float = Field(20.0, description="reference step, um (paper Fig. 6: 20 um)")
+    duration: float = Field(0.03, gt=0, description="simulated time, s")
+
+
+class OperatingPointsSpec(_Model):
+    voltages: list[float] = Field([0.0, 40.0, 80.0], min_length=1, description="operating "
+                                  "points, V (the identify stage's: 0, 40, 80 V)")
+    amplitude: float = Field(20.0, description="steps of +- this many um around each point")
+    duration: float = Field(0.03, gt=0, description="simulated time per step, s")
+
+
+class SineScenarioSpec(_Model):
+    amplitude: float = Field(20.0, gt=0, description="um: the reference runs 0 -> 2 amplitude "
+                             "-> 0 (amplitude (1 - cos w t))")
+    frequencies: Optional[list[float]] = Field(None, description="Hz (default: n_frequencies "
+                                               "geometric from f_min to bandwidth_fraction "
+                                               "times the smallest closed-loop bandwidth)")
+    n_frequencies: int = Field(3, ge=1, le=8)
+    f_min: float = Field(1.0, gt=0, description="Hz")
+    bandwidth_fraction: float = Field(0.1, gt=0, le=1)
+    periods: float = Field(1.5, ge=1.0, description="simulated periods; the loop is taken over "
+                           "the last whole period between reference extrema")
+
+
+class CreepScenarioSpec(_Model):
+    amplitude: float = Field(20.0, description="held reference step, um")
+    duration: float = Field(2.0, gt=0, description="s")
+    drift_from: float = Field(0.2, gt=0, description="the drift is measured from this time, s "
+                              "(after the open loop's lightly damped ringing)")
+    average: float = Field(0.01, gt=0, description="the output is averaged over this long at "
+                           "both ends of the drift, s")
+
+
+class ContinuousSimSpec(_Model):
+    """The continuous loop (a spec without an `implementation` section)."""
+
+    dt: Optional[float] = Field(None, gt=0, description="first step, s (default: the sensor "
+                                "delay / 4); halved until two steps agree")
+    tol: float = Field(2e-3, gt=0, description="agreement of two steps, relative to the "
+                       "largest reference amplitude (2e-3: a tenth of a 2 % band)")
+    max_halvings: int = Field(3, ge=0, le=6)
+    check_horizon: float = Field(0.03, gt=0, description="s: the agreement is checked over "
+                                 "the first check_horizon seconds (the transients), then every "
+                                 "run is simulated over its whole horizon at the step found")
+
+
+class SimulateSpec(_Model):
+    """Closed-loop validation on the nonlinear actuator (issue 10)."""
+
+    scenarios: list[Literal["step", "operating_points", "sine", "creep"]] = Field(
+        ["step", "operating_points", "sine", "creep"], min_length=1,
+        description="what `piezoctl simulate` runs")
+    design_scenarios: Optional[list[Literal["step", "operating_points", "sine", "creep"]]] = \
+        Field(None, description="what `piezoctl design` runs (default: scenarios)")
+    controllers: Optional[list[str]] = Field(
+        None, description="designs to simulate (default: pid, pid_problem9, hinf, as far as "
+                          "the spec makes them)")
+    gate: bool = Field(False, description="results.json's meets_spec also needs the primary "
+                       "design to meet the performance spec on the nonlinear actuator")
+    seed: Optional[int] = Field(None, description="seed of the sensor noise (default: the "
+                                "spec's seed)")
+    actuator: ActuatorSpec = ActuatorSpec()
+    step: StepScenarioSpec = StepScenarioSpec()
+    operating_points: OperatingPointsSpec = OperatingPointsSpec()
+    sine: SineScenarioSpec = SineScenarioSpec()
+    creep: CreepScenarioSpec = CreepScenarioSpec()
+    continuous: ContinuousSimSpec = ContinuousSimSpec()
+
+
 class OutputSpec(_Model):
     dir: Optional[str] = Field(None, description="default results/<spec name>/")
     plots: bool = True
@@ -380,6 +491,7 @@ class Spec(_Model):
     performance: PerformanceSpec = PerformanceSpec()
     verify: VerifySpec = VerifySpec()
     implementation: Optional[ImplementationSpec] = None
+    simulate: Optional[SimulateSpec] = None
     output: OutputSpec = OutputSpec()
 
 
