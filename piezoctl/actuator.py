@@ -48,7 +48,10 @@ matrix exponential per run (Van Loan's block form with tau^j generators, as
 :mod:`piezoctl.loopsim` does). The controller is advanced first (its state does not depend on
 the actuator's within a step), which gives u at the end of the step and so h there; a reversal
 of u inside a step is located on u's cubic and the hysteresis path taken through it. Fourth
-order between reversals; the step is halved until two steps agree (``converged``).
+order where u is smooth on the scale of the step; the hysteresis path through a controller's
+fast transient (a pole near or beyond 1/h, e.g. the H-infinity controller's 1.3e6 rad/s) and
+through reversals converges more slowly, so the step is halved until two steps agree
+(``converged``, reported).
 
 Everything is batched over runs with numpy arrays; the only Python loop runs over time.
 """
