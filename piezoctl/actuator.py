@@ -249,6 +249,7 @@ class Runs:
     u0: np.ndarray             # V, operating point
     h0: np.ndarray             # V, hysteresis state at rest there
     ctrl: np.ndarray           # int
+    noise_key: np.ndarray      # int: the run's noise stream is default_rng([seed, key])
     r_step: np.ndarray
     r_sine: np.ndarray
     omega: np.ndarray
@@ -288,6 +289,7 @@ def make_runs(model: ActuatorModel, n: int, **per_run) -> Runs:
                 a1=arr("a1", model.a1), hysteresis=arr("hysteresis", model.hysteresis, bool),
                 creep=arr("creep", model.creep, bool), noise=arr("noise", model.noise),
                 u0=arr("u0", 0.0), h0=arr("h0", 0.0), ctrl=arr("ctrl", 0, int),
+                noise_key=arr("noise_key", np.arange(n), np.int64),
                 r_step=arr("r_step", 0.0), r_sine=arr("r_sine", 0.0), omega=arr("omega", 0.0),
                 ff_gain=float(per_run.pop("ff_gain", model.static_gain())))
     if per_run:
@@ -460,9 +462,13 @@ def simulate_held(runs: Runs, ctrls: list, h: float, nt: int, *, computation_del
     vq = [np.zeros(P) for _ in range(M + 2)]     # v[k-M-1], ..., v[k] (rebound each step)
     hs = runs.h0.copy()
     u_prev = np.zeros(P)
-    rng = np.random.default_rng(seed)
     sig = runs.noise
-    noisy = bool(np.any(sig > 0))
+    noisy_rows = np.flatnonzero(sig > 0)
+    noisy = bool(noisy_rows.size)
+    # one noise stream per run, from the seed and the run's key: a run's noise does not depend
+    # on which other runs share the batch
+    base = 0 if seed is None else int(seed)
+    rngs = [np.random.default_rng([base, int(runs.noise_key[i])]) for i in noisy_rows]
     h0 = runs.h0
     # the controllers' arithmetic (ControllerBank.step inlined: same operations, same order)
     dt = bank.dtype
@@ -479,7 +485,10 @@ def simulate_held(runs: Runs, ctrls: list, h: float, nt: int, *, computation_del
     for k0 in range(0, nt, block):
         kk = np.arange(k0, min(nt, k0 + block))
         R = runs.reference(kk[:, None] * h)                            # (b, P)
-        N = sig * rng.standard_normal((kk.size, P)) if noisy else None
+        if noisy:
+            N = np.zeros((kk.size, P))
+            for i, g in zip(noisy_rows, rngs):
+                N[:, i] = sig[i] * g.standard_normal(kk.size)
         for j, k in enumerate(kk):
             if k < n_keep:
                 X[k] = x

@@ -257,8 +257,10 @@ def build_layout(names: list[str], model: ActuatorModel, sim, scenarios, freqs, 
                  measured: bool, ff_gain: float) -> Layout:
     table = point_table(sim.actuator)
     mech = sim.actuator.mechanics
+    import zlib
+
     rows, cols = [], {k: [] for k in ("k", "a0", "a1", "hysteresis", "noise", "u0", "h0",
-                                      "ctrl", "r_step", "r_sine", "omega")}
+                                      "ctrl", "r_step", "r_sine", "omega", "noise_key")}
     variants = ["exact"] + (["measured"] if measured and model.noise > 0 else [])
 
     def mech_at(v, s):
@@ -285,7 +287,9 @@ def build_layout(names: list[str], model: ActuatorModel, sim, scenarios, freqs, 
                          ("noise", model.noise if variant == "measured" else 0.0),
                          ("u0", voltage), ("h0", h_rest(voltage) if hyst else 0.0),
                          ("ctrl", -1 if design == "open_loop" else names.index(design)),
-                         ("r_step", r_step), ("r_sine", r_sine), ("omega", 2 * np.pi * f)):
+                         ("r_step", r_step), ("r_sine", r_sine), ("omega", 2 * np.pi * f),
+                         ("noise_key", zlib.crc32(f"{scenario}|{design}|{variant}|{voltage!r}|"
+                                                  f"{direction}|{f!r}".encode()))):
             cols[key].append(val)
 
     if "step" in scenarios:
@@ -848,8 +852,23 @@ def _decimate(n: int, most: int = 2500) -> slice:
     return slice(None, None, max(1, int(np.ceil(n / most))))
 
 
+def _save(fig, out, stem: str) -> list:
+    """PNG and SVG written atomically like :func:`piezoctl.plots._save`, in one draw each (the
+    figures use constrained layout, so no tight-bbox pass)."""
+    import os
+
+    files = []
+    for ext in ("png", "svg"):
+        path = out / f"{stem}.{ext}"
+        tmp = out / f".{stem}.tmp.{ext}"
+        fig.savefig(tmp, dpi=110)
+        os.replace(tmp, path)
+        files.append(path)
+    return files
+
+
 def plot_simulation(ctx, res: SimulationResult) -> list:
-    from piezoctl.plots import _plt, _save
+    from piezoctl.plots import _plt
 
     plt = _plt()
     out = ctx.out
@@ -873,7 +892,7 @@ def plot_simulation(ctx, res: SimulationResult) -> list:
 
     if "step" in sc:
         a = sc["step"]["amplitude_um"]
-        f, ax = plt.subplots(figsize=(9, 5))
+        f, ax = plt.subplots(figsize=(9, 5), layout="constrained")
         for n in res.designs:
             i = idx(scenario="step", design=n, variant="exact")[0]
             t_, y_ = curve(i)
@@ -895,17 +914,20 @@ def plot_simulation(ctx, res: SimulationResult) -> list:
         ax.set_ylabel("deflection [um]; dotted: 0.25 x control [V]")
         ax.set_title(f"{a:g} um reference step on the nonlinear actuator (paper Fig. 6); "
                      f"faint: with sensor noise", fontsize=10)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="center right")
         ax.grid(alpha=0.3)
         files += _save(f, out, "simulate_step")
         plt.close(f)
     if "operating_points" in sc:
         n_d = len(res.designs)
-        f, axes = plt.subplots(1, n_d, figsize=(4.5 * n_d, 4), sharey=True, squeeze=False)
+        f, axes = plt.subplots(1, n_d, figsize=(4.5 * n_d, 4), sharey=True, squeeze=False,
+                               layout="constrained")
         for ax, n in zip(axes[0], res.designs):
             d = sc["operating_points"]["designs"][n]
             for j, i in enumerate(idx(scenario="operating_points", design=n, variant="exact")):
                 t_, y_ = curve(i)
+                sl = _decimate(t_.size, 1200)
+                t_, y_ = t_[sl], y_[sl]
                 r = rows[i]
                 ax.plot(t_ * 1e3, y_ / r["amplitude"], lw=0.9, color=f"C{j}",
                         label=f"{r['voltage']:g} V {'up' if r['direction'] > 0 else 'down'}")
@@ -916,14 +938,15 @@ def plot_simulation(ctx, res: SimulationResult) -> list:
                          fontsize=9)
             ax.set_xlabel("time [ms]")
             ax.grid(alpha=0.3)
-            ax.legend(fontsize=7)
+            ax.legend(fontsize=7, loc="lower right")
         axes[0][0].set_ylabel("deflection / step (steps of +-20 um around each point)")
         files += _save(f, out, "simulate_operating_points")
         plt.close(f)
     if "sine" in sc:
         freqs = sc["sine"]["frequencies"]
         amp = sc["sine"]["amplitude_um"]
-        f, axes = plt.subplots(2, len(freqs), figsize=(4.2 * len(freqs), 7), squeeze=False)
+        f, axes = plt.subplots(2, len(freqs), figsize=(4.2 * len(freqs), 7), squeeze=False,
+                               layout="constrained")
         for c, fr in enumerate(freqs):
             for n in ["open_loop"] + res.designs:
                 i = idx(scenario="sine", design=n, variant="exact", frequency=fr)[0]
@@ -933,7 +956,7 @@ def plot_simulation(ctx, res: SimulationResult) -> list:
                 k = (tr.t >= t_a - 1e-12) & (tr.t <= t_b + 1e-12)
                 r = amp * (1 - np.cos(2 * np.pi * fr * tr.t[k]))
                 y = tr.y[i][k]
-                sl = _decimate(r.size)
+                sl = _decimate(r.size, 1200)
                 col = "0.4" if n == "open_loop" else colors[n]
                 lab = f"{n}: {fig['width_um']:.3g} um ({fig['width_percent']:.2g} %)"
                 axes[0][c].plot(r[sl], y[sl], color=col, lw=0.9, label=lab)
@@ -942,8 +965,8 @@ def plot_simulation(ctx, res: SimulationResult) -> list:
             axes[0][c].set_title(f"{fr:g} Hz: output against reference", fontsize=9)
             axes[1][c].set_title("closed loops: tracking error", fontsize=9)
             axes[1][c].set_xlabel("reference [um]")
-            axes[0][c].legend(fontsize=7)
-            axes[1][c].legend(fontsize=7)
+            axes[0][c].legend(fontsize=7, loc="upper left")
+            axes[1][c].legend(fontsize=7, loc="lower left")
             for ax in axes[:, c]:
                 ax.grid(alpha=0.3)
         axes[0][0].set_ylabel("deflection [um]")
@@ -952,13 +975,14 @@ def plot_simulation(ctx, res: SimulationResult) -> list:
         plt.close(f)
     if "creep" in sc:
         c = sc["creep"]
-        f, ax = plt.subplots(figsize=(9, 4.5))
+        f, ax = plt.subplots(figsize=(9, 4.5), layout="constrained")
         for n in ["open_loop"] + res.designs:
             i = idx(scenario="creep", design=n, variant="exact")[0]
-            k = (tr.t > 0) & (tr.t <= c["duration"] + 1e-12)
+            k = np.flatnonzero((tr.t > 0) & (tr.t <= c["duration"] + 1e-12))
+            k = np.unique(np.geomspace(1, k.size, 2500).astype(int) - 1) + k[0]  # log axis
             e = tr.y[i][k] - c["amplitude_um"]
             tt = tr.t[k]
-            sl = _decimate(tt.size, 6000)
+            sl = slice(None)
             fig = c["open_loop"] if n == "open_loop" else c["designs"][n]
             ax.plot(tt[sl], e[sl], color="0.4" if n == "open_loop" else colors[n], lw=0.8,
                     label=f"{n}: drift {fig['drift_um'] * 1e3:.1f} nm "
@@ -971,7 +995,7 @@ def plot_simulation(ctx, res: SimulationResult) -> list:
         ax.set_ylabel("deflection - reference [um]")
         ax.set_title(f"creep: {c['amplitude_um']:g} um held for {c['duration']:g} s (drift "
                      f"between the shaded windows)", fontsize=10)
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=8, loc="lower right")
         ax.grid(alpha=0.3, which="both")
         files += _save(f, out, "simulate_creep")
         plt.close(f)

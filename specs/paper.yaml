@@ -76,3 +76,18 @@ implementation:              # Section 3.3: the controller ran on a DSP board at
   precision: float32
   reference: 20.0            # um: "a step reference of 20 um" (Section 3.3)
   rates: [5000, 10000, 20000, 40000]   # the rate sweep
+
+simulate:                    # issue 10: the designs on the nonlinear actuator (the simulated
+                             # bimorph: Bouc-Wen hysteresis, creep, 0.2 ms sensor, 10 nm noise),
+                             # in the sampled loop of `implementation` (20 kHz, float32, +-150 V)
+  scenarios: [step, operating_points, sine, creep]   # `piezoctl simulate`: all four (the sine
+                             # at 1 Hz and the creep hold 2 s at 20 kHz: about 5 s, plots 5 s)
+  design_scenarios: [step, operating_points]   # `piezoctl design`: the quick subset (0.1 s)
+  gate: false                # meets_spec stays the linear family's and the sampled loop's
+  actuator:                  # parameters left out are the bimorph's (piezoctl.bimorph)
+    mechanics: point         # (k, a0, a1) of the operating point and step direction
+    hysteresis_state: ascending   # at rest at 40 and 80 V after a rise from 0 V
+  step: {amplitude: 20.0}    # Fig. 6: "a step reference of 20 um"; measured 2.56 ms
+  operating_points: {voltages: [0, 40, 80], amplitude: 20.0}   # the identification's points
+  sine: {amplitude: 20.0, f_min: 1.0, n_frequencies: 3, bandwidth_fraction: 0.1}
+  creep: {amplitude: 20.0, duration: 2.0, drift_from: 0.2}

@@ -184,3 +184,84 @@ def test_member_design_that_fails_when_sampled_does_not_meet_its_spec(tmp_path):
     assert doc["implementation"]["designs"]["pid"]["meets_spec"] is False
     assert p.returncode == 1 and doc["meets_spec"] is False
     assert doc["meets_spec_reason"].startswith("implementation at 20000 Hz: ")
+
+
+# --- the nonlinear actuator in closed loop (issue 10) ------------------------------------------
+def test_design_runs_the_quick_simulation_and_meets_spec_does_not_depend_on_it(paper_run):
+    _, out = paper_run
+    doc = json.loads((out / "results.json").read_text())
+    sim = doc["simulate"]
+    assert sim["loop"] == "sampled" and sim["gate"] is False
+    assert sim["scenarios"] == ["step", "operating_points"]     # design_scenarios of paper.yaml
+    assert set(sim["designs"]) == {"pid", "pid_problem9", "hinf"}
+    for d in sim["designs"].values():
+        ts = float(d["step"]["settling_time"])          # JSON: "inf" when not settled
+        assert ts > 0 and d["step"]["overshoot"] >= 0
+        assert d["step"]["peak_voltage"] <= 150.0
+        w = d["operating_points"]["worst_settling_time"]
+        assert float(w["value"]) >= ts and w["voltage"] in (0.0, 40.0, 80.0)
+    assert doc["meets_spec"] is True      # whatever the nonlinear runs show (gate: false)
+    art = json.loads((out / "simulation.json").read_text())
+    assert art["stage"] == "simulate" and art["provenance"]["seed"] == doc["seed"]
+    for f in ("simulation.json", "simulate_step.png", "simulate_step.svg",
+              "simulate_operating_points.png", "simulate_step.csv"):
+        assert (out / f).is_file() and f in doc["files"], f
+
+
+def test_simulate_gate_joins_meets_spec(paper_run):
+    from piezoctl import pipeline
+
+    _, out = paper_run
+    ctx = pipeline.open_context("specs/paper.yaml", out)
+    docs = {}
+    for k in ("nugap", "shape", "pid", "hinf", "verify", "implement", "simulate"):
+        d = json.loads((out / pipeline.ARTIFACT[k]).read_text())
+        docs[k] = {kk: v for kk, v in d.items() if kk not in ("stage", "provenance")}
+    base = pipeline.combine(ctx, docs)
+    assert base["meets_spec"] is True
+    for met in (False, True):
+        d = json.loads(json.dumps(docs["simulate"]))
+        d["gate"] = True
+        d["primary_meets_spec"] = met
+        d["meets_spec"]["pid"] = met
+        d["passes"]["pid"] = {"settling_time": met, "overshoot": True}
+        res = pipeline.combine(ctx, {**docs, "simulate": d})
+        assert res["meets_spec"] is met
+        assert ("nonlinear actuator" in res["meets_spec_reason"])
+
+
+def test_simulate_command_runs_the_four_scenarios(paper_run, tmp_path):
+    import shutil
+
+    _, out = paper_run
+    work = tmp_path / "sim"
+    shutil.copytree(out, work)
+    p = run("simulate", "specs/paper.yaml", "--out", work, "--json")
+    doc = json.loads(p.stdout)
+    assert p.returncode == (0 if doc["primary_meets_spec"] else 1), p.stderr
+    sc = doc["scenarios"]
+    assert list(sc) == ["step", "operating_points", "sine", "creep"]
+    assert doc["settings"]["loop"] == "sampled" and "exact between samples" in \
+        doc["settings"]["scheme"]
+    freqs = sc["sine"]["frequencies"]
+    assert freqs[0] == 1.0 and len(freqs) == 3
+    assert freqs[-1] <= 0.1 * min(doc["bandwidth_hz"].values()) * 1.01
+    ol = sc["sine"]["open_loop"]
+    for n in ("pid", "pid_problem9", "hinf"):
+        assert float(sc["step"]["designs"][n]["measured"]["settling_time"]) > 0
+        for e, o in zip(sc["sine"]["designs"][n], ol):
+            assert 0 < e["width_um"] and 0 < o["width_um"] and 0 < e["width_percent"] < 100
+            # what the feedback buys: the hysteresis moves the output far less in closed loop
+            assert e["hysteresis_deviation_um"] < 0.2 * o["hysteresis_deviation_um"]
+        # creep: integral action holds the output; the open loop drifts by about 1.5 %
+        assert abs(sc["creep"]["designs"][n]["drift_um"]) < \
+            0.05 * abs(sc["creep"]["open_loop"]["drift_um"])
+    assert 0.5 < sc["creep"]["open_loop"]["drift_percent"] < 3.0
+    for f in ("simulate_step", "simulate_operating_points", "simulate_hysteresis",
+              "simulate_creep"):
+        assert (work / f"{f}.png").is_file() and (work / f"{f}.svg").is_file()
+    # the same runs as in `design` give the same numbers (noise seeded per run, not per batch)
+    quick = json.loads((out / "simulation.json").read_text())["scenarios"]["step"]["designs"]
+    for n, d in quick.items():
+        assert sc["step"]["designs"][n]["settling_time"] == d["settling_time"]
+        assert sc["step"]["designs"][n]["measured"] == d["measured"]
