@@ -271,19 +271,20 @@ def main():
         + _implementation_text(res),
         "",
     ]
-    lines += performance_section()
+    quick = Path(tempfile.mkdtemp(prefix="paper-quick-"))
+    lines += performance_section(quick)
+    lines += nonlinear_section(quick)
     Path("docs/paper-comparison.md").write_text("\n".join(lines), encoding="utf-8")
     print("wrote docs/paper-comparison.md")
 
 
-def performance_section() -> list[str]:
+def performance_section(out: Path) -> list[str]:
     """The quick start's performance PID (PI and PID phases verified on the same dense set),
     the ||W1 S|| bound relaxed, and the residual ringing against the 0.1 % requirement."""
     from piezoctl.pidperf import design_pid_performance
     from piezoctl.timedesign import Requirements
     from piezoctl.verify import verify_design
 
-    out = Path(tempfile.mkdtemp(prefix="paper-quick-"))
     res, code = pipeline.run_design(QUICK, out=out, quiet=True, plots=False)
     ctx = pipeline.open_context(QUICK, out=out)
     p, s = ctx.problem, ctx.spec
@@ -410,6 +411,141 @@ def performance_section() -> list[str]:
         f"until {ms(vp['worst_accuracy_settling_time'])}. `performance.max_residual` turns the "
         "ringing into a constraint; at 0.5 % after 5 ms the search reports the result in the "
         "last row of the table.",
+        "",
+    ]
+    return rows
+
+
+def nonlinear_section(out: Path) -> list[str]:
+    """Section 3.3 on the nonlinear actuator: the quick start's designs in closed loop on the
+    simulated bimorph (`piezoctl simulate`, every scenario), and the Fig. 6 step again with the
+    Bouc-Wen off (the evidence for what makes the difference)."""
+    from piezoctl.implement import implemented_designs
+    from piezoctl.scenarios import actuator_from_spec, chosen_controllers, simulate_designs
+
+    ctx = pipeline.open_context(QUICK, out=out)
+    s = ctx.spec
+    sim = s.simulate
+    names = chosen_controllers(s)
+    designs = [d for d in implemented_designs(ctx) if d.name in names]
+    seed = int(sim.seed) if sim.seed is not None else int(ctx.seed)
+    model = actuator_from_spec(sim.actuator)
+    kw = dict(seed=seed, dt_out=s.verify.dt)
+    res = simulate_designs(designs, model, sim, s.performance, s.implementation,
+                           scenarios=list(sim.scenarios), **kw)
+    off = simulate_designs(designs, actuator_from_spec(sim.actuator.model_copy(
+        update={"hysteresis": False})), sim, s.performance, s.implementation,
+        scenarios=["step"], **kw)
+    sc, st = res.scenarios, res.settings
+    im = s.implementation
+    tr = res.traces
+
+    def first_samples(n):  # the first DAC values after the Fig. 6 step, V
+        i = [i for i, r in enumerate(tr.rows) if r["scenario"] == "step" and r["design"] == n
+             and r["variant"] == "exact"][0]
+        return ", ".join(f"{x:.3g}" for x in tr.u[i][:5])
+
+    def ringing(n):  # the largest |y - r| after 10 ms, nm
+        i = [i for i, r in enumerate(tr.rows) if r["scenario"] == "step" and r["design"] == n
+             and r["variant"] == "exact"][0]
+        t, y = tr.dense[i]
+        k = (t > 0.01) & (t <= tr.rows[i]["horizon"] + 1e-12)
+        return f"{np.max(np.abs(y[k] - sc['step']['amplitude_um'])) * 1e3:.0f} nm"
+
+    ts_off = ms(float(off.scenarios["step"]["designs"]["pid"]["settling_time"]))
+    ts_on = ms(float(sc["step"]["designs"]["pid"]["settling_time"]))
+
+    def cols(fn):
+        return " | ".join(fn(n) for n in names)
+
+    def undetermined(d):
+        return "" if d["settling_determined"] else " (undetermined)"
+
+    def step(d):
+        return f"{ms(float(d['settling_time']))}{undetermined(d)} / {f(d['overshoot'], 3)} %"
+
+    def worst(n):
+        d = sc["operating_points"]["designs"][n]
+        w = d["worst_settling_time"]
+        return (f"{ms(float(w['value']))} ({f(w['voltage'], 3)} V {w['direction']})"
+                f"{undetermined(d)} / {f(d['worst_overshoot']['value'], 3)} %")
+
+    ol = sc["sine"]["open_loop"]
+    rows = [
+        "## Section 3.3 on the nonlinear actuator (`piezoctl simulate specs/paper.yaml`)",
+        "",
+        "The quick start's designs in closed loop on the simulated bimorph of "
+        "`piezoctl.bimorph` (Bouc-Wen alpha, beta, gamma = "
+        f"{f(model.alpha)}, {f(model.beta)}, {f(model.gamma)}; creep {f(model.creep_gain)} "
+        f"with tau {f(model.creep_tau)} s; mechanics held at the operating point's (k, a0, a1) "
+        f"for the step's direction; {f(model.delay * 1e3)} ms sensor delay, "
+        f"{f(model.noise * 1e3)} nm noise), sampled as on the board ({im.sample_rate:g} Hz, "
+        f"{im.method}, {im.precision}, u in [{f(im.u_limits[0])}, {f(im.u_limits[1])}] V, "
+        f"{im.anti_windup} anti-windup), exact between samples. Figures on the noise-free runs "
+        "(`measured`: the twin run with the seeded sensor noise). A settling time is "
+        f"*undetermined* when the response leaves the band in the last third of the "
+        f"{f(sim.step.duration)} s window (no modal envelope bounds a nonlinear loop).",
+        "",
+        "| quantity | paper | " + " | ".join(names) + " |",
+        "|---|---|" + "---|" * len(names),
+        f"| Fig. 6: 20 um step, settling / overshoot | 2.56 ms measured | "
+        f"{cols(lambda n: step(sc['step']['designs'][n]))} |",
+        f"| the same, from the noisy samples | - | "
+        f"{cols(lambda n: step(sc['step']['designs'][n]['measured']))} |",
+        f"| the same step with the Bouc-Wen off (creep on) | - | "
+        f"{cols(lambda n: step(off.scenarios['step']['designs'][n]))} |",
+        f"| worst +-20 um step at 0, 40, 80 V: settling (where) / overshoot | - | "
+        f"{cols(worst)} |",
+        f"| closed-loop bandwidth (-3 dB, nominal actuator) | - | "
+        f"{cols(lambda n: f(res.bandwidth_hz[n], 4) + ' Hz')} |",
+    ]
+    for j, fr in enumerate(sc["sine"]["frequencies"]):
+        o = ol[j]
+        rows.append(
+            f"| loop width at {f(fr, 3)} Hz, closed loop (open loop {f(o['width_um'], 3)} um, "
+            f"{f(o['width_percent'], 3)} %) | - | "
+            + cols(lambda n: f"{f(sc['sine']['designs'][n][j]['width_um'], 3)} um "
+                             f"({f(sc['sine']['designs'][n][j]['width_percent'], 3)} %; "
+                             f"without hysteresis "
+                             f"{f(sc['sine']['designs'][n][j]['width_without_hysteresis_um'], 3)})")
+            + " |")
+        rows.append(
+            f"| hysteresis deviation at {f(fr, 3)} Hz (open loop "
+            f"{f(o['hysteresis_deviation_um'], 3)} um) | - | "
+            + cols(lambda n: f"{f(sc['sine']['designs'][n][j]['hysteresis_deviation_um'] * 1e3, 3)}"
+                             " nm") + " |")
+    c = sc["creep"]
+    rows += [
+        f"| creep drift, {f(c['drift_from'])} s to {f(c['duration'])} s (open loop "
+        f"{f(c['open_loop']['drift_um'] * 1e3, 3)} nm, {f(c['open_loop']['drift_percent'], 3)} "
+        f"%) | - | " + cols(lambda n: f"{f(c['designs'][n]['drift_um'] * 1e3, 3)} nm") + " |",
+        "",
+        "### Notes on the nonlinear runs",
+        "",
+        "1. **The Fig. 6 step rings on this actuator.** With the Bouc-Wen off the performance "
+        f"PID settles the 20 um step in {ts_off}, next to the paper's measured 2.56 ms; with it "
+        f"the response rings at the mechanics' resonance and settles in {ts_on}. The shaping "
+        "filter's zeros cancel the lightly damped mode (damping 0.006) instead of damping it, "
+        "so the loop leaves that mode to the open loop's decay (time constant 2/a1, about "
+        "38 ms). The first DAC samples after the step ("
+        + "; ".join(f"{n}: {first_samples(n)} V" for n in names)
+        + ") go up and down through the rate-independent hysteresis, whose slope differs "
+        "between a rising and a falling input, and the distortion puts a disturbance into that "
+        "mode; its ringing (largest |y - r| after 10 ms: "
+        + ", ".join(f"{n} {ringing(n)}" for n in names)
+        + ") sits near the 2 % band (0.4 um) for many periods. Whether the real actuator does "
+        "this piezoctl cannot tell: its hysteresis may be weaker or smoother at these time "
+        "scales, and an amplifier's bandwidth would smooth the DAC's steps (not modelled).",
+        "2. **Hysteresis.** At equal reference the closed loop's output differs between rising "
+        "and falling branches mostly by its linear lag (a phase lag phi draws a loop of width "
+        "2 a sin phi, and the closed loop's lag grows with the frequency): the width with the "
+        "Bouc-Wen off is close to the full width, and above a few hertz the closed-loop width "
+        "exceeds the open loop's, whose lag is the mechanics' and the creep's. What the "
+        "feedback buys shows in the hysteresis deviation (the output against the same run "
+        "without the Bouc-Wen): micrometres open loop, nanometres closed loop.",
+        "3. **Creep.** Integral action removes the creep: the open loop keeps drifting by "
+        f"{f(c['open_loop']['drift_percent'], 3)} % of the step between {f(c['drift_from'])} "
+        f"and {f(c['duration'])} s, the closed loops by nanometres.",
         "",
     ]
     return rows

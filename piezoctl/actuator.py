@@ -173,20 +173,6 @@ def bouc_wen_slope(h, direction, alpha: float, beta: float, gamma: float) -> np.
     return alpha - beta * s * h - gamma * np.abs(h)
 
 
-def bouc_wen_path(u: np.ndarray, alpha: float, beta: float, gamma: float,
-                  h0: float = 0.0) -> np.ndarray:
-    """h along a sequence of input values (each step taken as a monotone move), from h0."""
-    u = np.asarray(u, float)
-    h = np.empty_like(u)
-    hk = h0
-    prev = u[0]
-    for i, ui in enumerate(u):  # a helper for figures and checks, not the hot path
-        hk = float(bouc_wen_step(hk, ui - prev, alpha, beta, gamma))
-        h[i] = hk
-        prev = ui
-    return h
-
-
 # --- the linear part -------------------------------------------------------------------------
 def linear_part(k, a0, a1, zero: float, creep_gain, creep_tau: float):
     """(A (P, 3, 3), Bv (P, 3), C (P, 3), D (P,)) of L(s) = mechanics x (1 + creep) per run.
@@ -270,13 +256,6 @@ class Runs:
         m = self.model
         return linear_part(self.k, self.a0, self.a1, m.zero,
                            np.where(self.creep, m.creep_gain, 0.0), m.creep_tau)
-
-    def subset(self, rows) -> "Runs":
-        rows = np.asarray(rows)
-        kw = {f.name: (getattr(self, f.name)[rows] if isinstance(getattr(self, f.name),
-                                                                   np.ndarray)
-                       else getattr(self, f.name)) for f in fields(self)}
-        return Runs(**kw)
 
 
 def make_runs(model: ActuatorModel, n: int, **per_run) -> Runs:

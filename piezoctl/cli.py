@@ -564,12 +564,17 @@ def _simulation_tables(doc: dict):
     t.add_column("design")
     cols = []
     if "step" in sc:
-        cols += [("step ts ms", lambda n: _ms(sc["step"]["designs"][n]["settling_time"])),
+        def step_ts(n):
+            d = sc["step"]["designs"][n]
+            return _ms(d["settling_time"]) + ("" if d["settling_determined"] else "?")
+        cols += [("step ts ms", step_ts),
                  ("step OS %", lambda n: f"{sc['step']['designs'][n]['overshoot']:.2f}")]
     if "operating_points" in sc:
         def worst(n):
-            w = sc["operating_points"]["designs"][n]["worst_settling_time"]
-            return f"{_ms(w['value'])} ({w['voltage']:g} V {w['direction']})"
+            d = sc["operating_points"]["designs"][n]
+            w = d["worst_settling_time"]
+            return (f"{_ms(w['value'])}{'' if d['settling_determined'] else '?'} "
+                    f"({w['voltage']:g} V {w['direction']})")
         def worst_os(n):
             return f"{sc['operating_points']['designs'][n]['worst_overshoot']['value']:.2f}"
         cols += [("worst op. point ts ms", worst), ("op. OS %", worst_os)]
@@ -602,6 +607,8 @@ def _simulation_tables(doc: dict):
                 row.append("")
         t.add_row(*row)
     _stderr().print(t)
+    _stderr().print("?: settling time not determined (the response leaves the band in the "
+                    "last third of the window)")
 
 
 def _ms(x) -> str:

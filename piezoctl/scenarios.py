@@ -12,7 +12,10 @@ operating points x controllers x variants) advanced together:
     the paper's Fig. 6: a reference step of 20 um from rest at 0 V; settling time (the spec's
     band around the setpoint, last exit interpolated, local maxima refined between samples:
     :func:`piezoctl.stepfigures.settling_times`) and overshoot (:func:`refined_peaks`), on the
-    noise-free output between the samples. The paper measured 2.56 ms on its board.
+    noise-free output between the samples (no modal envelope bounds a nonlinear loop beyond
+    its window: a settling time counts as ``settling_determined`` when the response then stays
+    in the band over the last third of the window at least, and only a determined one passes).
+    The paper measured 2.56 ms on its board.
 ``operating_points``
     steps of +- 20 um from rest at each operating point the identify stage used (0, 40, 80 V);
     the worst settling time and overshoot over them. The DAC holds u0 + u (the limits act on
@@ -111,10 +114,12 @@ def chosen_controllers(spec) -> list[str]:
     return list(dict.fromkeys(sim.controllers))
 
 
-def simulate_section_problems(spec) -> list[tuple[str, str]]:
+def simulate_section_problems(spec, sim=None) -> list[tuple[str, str]]:
     """Semantic checks of the `simulate` section against the rest of the spec, as (key path,
-    message) pairs (empty: fine). For the spec validation pass; the stage raises them too."""
-    sim = spec.simulate
+    message) pairs (empty: fine). For the spec validation pass (a spec without the section has
+    none); the stage raises them too, for the section it runs (``sim``: the defaults when the
+    spec has none)."""
+    sim = spec.simulate if sim is None else sim
     if sim is None:
         return []
     out = []
@@ -192,9 +197,9 @@ def simulate_section_problems(spec) -> list[tuple[str, str]]:
     return out
 
 
-def check_simulate_section(spec):
+def check_simulate_section(spec, sim=None):
     """InputError listing the problems of :func:`simulate_section_problems`."""
-    probs = simulate_section_problems(spec)
+    probs = simulate_section_problems(spec, sim)
     if probs:
         raise InputError("; ".join(f"{k}: {m}" for k, m in probs))
 
@@ -333,7 +338,11 @@ def step_figures(t, y, amplitude: float, band: float) -> dict:
         ts = settling_times(t, err, band)
         over = np.maximum(0.0, np.max(refined_peaks(err), axis=-1)) * 100.0
     finite = np.all(np.isfinite(err), axis=-1)
-    return {"settling_time": np.where(finite, ts, np.inf),
+    ts = np.where(finite, ts, np.inf)
+    # no modal envelope holds for a nonlinear loop: a settling time counts as determined when
+    # the response then stays in the band over at least the last third of the window
+    determined = ts <= t[0] + (2.0 / 3.0) * (t[-1] - t[0])
+    return {"settling_time": ts, "settling_determined": determined,
             "overshoot": np.where(finite, over, np.inf),
             "error_at_end": np.abs(err[..., -1])}
 
@@ -549,11 +558,11 @@ def simulate_designs(designs, model: ActuatorModel, sim, perf, impl=None, *,
         else:
             w = window(i)
             f = step_figures(t[w], Y[i, w], r["amplitude"], req.band)
-        return {k: float(v[0]) for k, v in f.items()}
+        return {k: (bool(v[0]) if v.dtype == bool else float(v[0])) for k, v in f.items()}
 
     out = {}
     passes, meets = {}, {}
-    per_design = {n: {"settling": [], "overshoot": []} for n in names}
+    per_design = {n: {"settling": [], "overshoot": [], "determined": []} for n in names}
     if "step" in scen:
         a = sim.step.amplitude
         doc = {"amplitude_um": a, "duration": sim.step.duration,
@@ -566,9 +575,11 @@ def simulate_designs(designs, model: ActuatorModel, sim, perf, impl=None, *,
             if m:
                 fm = step_of(m[0], True)
                 d["measured"] = {"settling_time": fm["settling_time"],
+                                 "settling_determined": fm["settling_determined"],
                                  "overshoot": fm["overshoot"]}
             doc["designs"][n] = d
             per_design[n]["settling"].append(d["settling_time"])
+            per_design[n]["determined"].append(d["settling_determined"])
             per_design[n]["overshoot"].append(d["overshoot"])
         out["step"] = doc
     if "operating_points" in scen:
@@ -601,10 +612,12 @@ def simulate_designs(designs, model: ActuatorModel, sim, perf, impl=None, *,
                                      "direction": entries[j]["direction"]}
                 if meas:
                     d["measured_worst_" + key] = float(max(x[key] for x in meas))
+            d["settling_determined"] = bool(all(e["settling_determined"] for e in entries))
             d["peak_voltage"] = float(max(e["peak_voltage"] for e in entries))
             d["saturated"] = bool(any(e["saturated"] for e in entries))
             doc["designs"][n] = d
             per_design[n]["settling"].append(d["worst_settling_time"]["value"])
+            per_design[n]["determined"].append(d["settling_determined"])
             per_design[n]["overshoot"].append(d["worst_overshoot"]["value"])
         out["operating_points"] = doc
     if "sine" in scen:
@@ -665,7 +678,8 @@ def simulate_designs(designs, model: ActuatorModel, sim, perf, impl=None, *,
     for n in names:
         p = {}
         if per_design[n]["settling"]:
-            p["settling_time"] = bool(max(per_design[n]["settling"]) <= req.settling_time)
+            p["settling_time"] = bool(max(per_design[n]["settling"]) <= req.settling_time
+                                      and all(per_design[n]["determined"]))
             p["overshoot"] = bool(max(per_design[n]["overshoot"]) <= req.max_overshoot)
         passes[n] = p
         meets[n] = bool(p and all(p.values())) if p else None
@@ -707,7 +721,7 @@ def stage_simulate(ctx, scenarios=None, in_design: bool = False) -> dict:
 
     s = ctx.spec
     sim = _sim(s)
-    check_simulate_section(s)
+    check_simulate_section(s, sim)
     chosen = chosen_controllers(s)
     designs = [d for d in implemented_designs(ctx) if d.name in chosen]
     designs.sort(key=lambda d: chosen.index(d.name))
@@ -747,13 +761,16 @@ def _log(ctx, res: SimulationResult, elapsed: float):
         parts = []
         if "step" in sc:
             d = sc["step"]["designs"][n]
-            parts.append(f"20 um step {_ms(d['settling_time'])}, overshoot "
-                         f"{d['overshoot']:.2f} %")
+            parts.append(f"20 um step {_ms(d['settling_time'])}"
+                         + ("" if d["settling_determined"] else " (undetermined)")
+                         + f", overshoot {d['overshoot']:.2f} %")
         if "operating_points" in sc:
             d = sc["operating_points"]["designs"][n]
             w = d["worst_settling_time"]
             parts.append(f"worst op. point {_ms(w['value'])} ({w['voltage']:g} V "
-                         f"{w['direction']}), overshoot {d['worst_overshoot']['value']:.2f} %")
+                         f"{w['direction']}"
+                         + ("" if d["settling_determined"] else "; some undetermined")
+                         + f"), overshoot {d['worst_overshoot']['value']:.2f} %")
         if "sine" in sc:
             for e, o in zip(sc["sine"]["designs"][n], sc["sine"]["open_loop"]):
                 parts.append(f"@{e['frequency']:g} Hz loop {e['width_um'] * 1e3:.0f} nm "
@@ -801,13 +818,14 @@ def summary(doc: dict) -> tuple[dict, bool, str]:
         e = {"meets_spec": doc["meets_spec"].get(n), "passes": doc["passes"].get(n)}
         if "step" in sc:
             d = sc["step"]["designs"][n]
-            e["step"] = {k: d[k] for k in ("settling_time", "overshoot", "peak_voltage",
-                                           "saturated")}
+            e["step"] = {k: d[k] for k in ("settling_time", "settling_determined", "overshoot",
+                                           "peak_voltage", "saturated")}
             if "measured" in d:
                 e["step"]["measured_settling_time"] = d["measured"]["settling_time"]
         if "operating_points" in sc:
             d = sc["operating_points"]["designs"][n]
             e["operating_points"] = {"worst_settling_time": d["worst_settling_time"],
+                                     "settling_determined": d["settling_determined"],
                                      "worst_overshoot": d["worst_overshoot"],
                                      "peak_voltage": d["peak_voltage"],
                                      "saturated": d["saturated"]}

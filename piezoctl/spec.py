@@ -402,14 +402,16 @@ class ActuatorSpec(_Model):
 
 class StepScenarioSpec(_Model):
     amplitude: float = Field(20.0, description="reference step, um (paper Fig. 6: 20 um)")
-    duration: float = Field(0.03, gt=0, description="simulated time, s")
+    duration: float = Field(0.1, gt=0, description="simulated time, s (a settling time counts "
+                            "as determined when the response stays in the band over the last "
+                            "third of it)")
 
 
 class OperatingPointsSpec(_Model):
     voltages: list[float] = Field([0.0, 40.0, 80.0], min_length=1, description="operating "
                                   "points, V (the identify stage's: 0, 40, 80 V)")
     amplitude: float = Field(20.0, description="steps of +- this many um around each point")
-    duration: float = Field(0.03, gt=0, description="simulated time per step, s")
+    duration: float = Field(0.1, gt=0, description="simulated time per step, s")
 
 
 class SineScenarioSpec(_Model):

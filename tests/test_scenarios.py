@@ -131,7 +131,8 @@ def test_continuous_case_through_the_library_converges_and_says_so():
     assert "measured" not in res.scenarios["step"]["designs"]["pid"]   # no noise: continuous
     for n in ("pid", "pi"):
         d = res.scenarios["step"]["designs"][n]
-        assert 0 < d["settling_time"] < 0.03 and d["overshoot"] >= 0
+        assert 0 < d["settling_time"] < sim.step.duration and d["overshoot"] >= 0
+        assert d["settling_determined"] == (d["settling_time"] <= 2 / 3 * sim.step.duration)
         op = res.scenarios["operating_points"]["designs"][n]
         same = [e for e in op["runs"] if e["voltage"] == 0.0 and e["direction"] == "up"][0]
         assert same["settling_time"] == d["settling_time"]     # the same run: 20 um up at 0 V
