@@ -928,10 +928,13 @@ def plot_simulation(ctx, res: SimulationResult) -> list:
         ax.axhspan(a * (1 - perf.settling_band), a * (1 + perf.settling_band), color="0.9")
         ax.axvline(PAPER_MEASURED_SETTLING * 1e3, color="k", ls="--", lw=0.8,
                    label="paper's measured settling, 2.56 ms")
+        shown = min(sc["step"]["duration"], 0.04)      # Fig. 6's time scale; figures: all
+        ax.set_xlim(-0.02 * shown * 1e3, shown * 1e3)
         ax.set_xlabel("time [ms]")
         ax.set_ylabel("deflection [um]; dotted: 0.25 x control [V]")
-        ax.set_title(f"{a:g} um reference step on the nonlinear actuator (paper Fig. 6); "
-                     f"faint: with sensor noise", fontsize=10)
+        ax.set_title(f"{a:g} um reference step on the nonlinear actuator (paper Fig. 6; "
+                     f"first {shown * 1e3:g} ms of {sc['step']['duration'] * 1e3:g}); faint: "
+                     f"with sensor noise", fontsize=10)
         ax.legend(fontsize=8, loc="center right")
         ax.grid(alpha=0.3)
         files += _save(f, out, "simulate_step")
