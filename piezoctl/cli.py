@@ -1,13 +1,16 @@
 """Command line: parses, calls the library, prints. Heavy imports happen inside the commands.
 
-Exit codes: 0 success; 1 the run completed but the design does not meet its spec; 2 usage or
-input error. With ``--json`` stdout holds only the JSON document; tables, progress and logs go to
-stderr.
+Exit codes and errors: see :mod:`piezoctl.boundary` (0 success; 1 the run completed but its
+result does not meet the spec; 2 usage or input error, one message; 3 a bug; 130/143
+interrupted). :func:`run` is the one boundary every command runs inside. With ``--json``
+stdout holds only the JSON document; tables, progress and logs go to stderr.
+
+Adding a pipeline stage's command is one call of :func:`stage_command` (see the ones below).
 """
 
 from __future__ import annotations
 
-import functools
+import inspect
 import sys
 from pathlib import Path
 from typing import List, Optional
@@ -24,7 +27,8 @@ _STATE = {"traceback": False}
 
 @app.callback()
 def _root(traceback: bool = typer.Option(False, "--traceback",
-                                         help="Show the Python traceback of an input error.")):
+                                         help="Show the Python traceback of an error (and "
+                                              "the warnings recorded).")):
     _STATE["traceback"] = traceback
 
 
@@ -35,22 +39,9 @@ def _stderr():
 
 
 def guarded(fn):
-    """Turn input errors into one message on stderr and exit code 2 (no traceback)."""
-
-    @functools.wraps(fn)
-    def wrapper(*args, **kwargs):
-        from piezoctl.errors import InputError
-
-        try:
-            return fn(*args, **kwargs)
-        except InputError as exc:
-            if _STATE["traceback"]:
-                raise
-            msg = str(exc)
-            sys.stderr.write(f"piezoctl: error: {msg}\n")
-            raise typer.Exit(2)
-
-    return wrapper
+    """Kept for commands written as ``@app.command() @guarded``: every command already runs
+    inside the boundary of :func:`run`, which turns input errors into one message and exit 2."""
+    return fn
 
 
 def _emit_json(doc) -> None:
@@ -90,19 +81,16 @@ def nugap(args: List[str] = typer.Argument(..., metavar="P1 P2 | SPEC",
           json_out: bool = JSON_OPT,
           method: str = typer.Option("auto", help="auto | grid | ncf (pairs only)."),
           out: Optional[Path] = typer.Option(None, "--out", help="Artifact folder (spec mode)."),
-          seed: Optional[int] = typer.Option(None, help="Override the spec's seed.")):
+          seed: Optional[int] = typer.Option(None, min=0, help="Override the spec's seed "
+                                                               "(>= 0).")):
     """Vinnicombe nu-gap of two systems, or its worst case over a spec's parameter box."""
     from piezoctl.errors import InputError
 
     if len(args) == 1:
-        if not Path(args[0]).is_file():
+        if not (Path(args[0]).exists() or Path(args[0]).is_symlink()):
             raise InputError(f"nugap: expected two expressions (P1 P2) or one spec file; "
                              f"{args[0]!r} is not a file")
-        from piezoctl import pipeline
-
-        res = pipeline.run_stage("nugap", args[0], out=out, seed=seed, quiet=json_out)
-        if json_out:
-            _emit_json(res)
+        _run_stage("nugap", Path(args[0]), out, seed, json_out)
         return
     if len(args) != 2:
         raise InputError("nugap takes two expressions (P1 P2) or one spec file")
@@ -142,6 +130,7 @@ def margin(G: str = typer.Argument(..., help="Plant expression."),
            weight: Optional[str] = typer.Option(None, "--weight", "-W",
                                                 help="Also report ||W S||_inf for this W.")):
     """Generalized stability margin b(G, K) with exact closed-loop stability (delay exact)."""
+    from piezoctl.errors import InputError
     from piezoctl.margins import stability_margin, weighted_sensitivity_norm
 
     Gs, Ks = _parse_arg("G", G), _parse_arg("K", K)
@@ -149,7 +138,12 @@ def margin(G: str = typer.Argument(..., help="Plant expression."),
     doc = r.to_dict()
     doc.update({"G": str(Gs), "K": str(Ks)})
     if weight is not None:
+        from piezoctl.system import weight_problem
+
         Ws = _parse_arg("W", weight)
+        why = weight_problem(Ws, "W")
+        if why:
+            raise InputError(f"-W: {why}")
         n = weighted_sensitivity_norm(Gs, Ks, Ws)
         doc["ws_norm"] = n.value
         doc["ws_peak_frequency"] = n.frequency
@@ -169,52 +163,61 @@ def margin(G: str = typer.Argument(..., help="Plant expression."),
 
 
 OUT_OPT = typer.Option(None, "--out", help="Artifact folder (default results/<spec name>/).")
-SEED_OPT = typer.Option(None, "--seed", help="Override the spec's seed.")
+SEED_OPT = typer.Option(None, "--seed", min=0, help="Override the spec's seed (>= 0).")
+SPEC_ARG = typer.Argument(..., help="Design spec (YAML).")
 
 
-def _stage(name: str, spec: Path, out, seed, json_out: bool, plots=None):
+def _run_stage(name: str, spec: Path, out, seed, json_out: bool, plots=None, options=None):
+    """Run one pipeline stage; exit 1 when its own result does not meet the spec."""
     from piezoctl import pipeline
+    from piezoctl.boundary import EXIT_SPEC_NOT_MET
 
-    doc = pipeline.run_stage(name, spec, out=out, seed=seed, quiet=json_out, plots=plots)
+    doc = pipeline.run_stage(name, spec, out=out, seed=seed, quiet=json_out, plots=plots,
+                             options=options)
     if json_out:
         _emit_json(doc)
+    ok, why = pipeline.stage_verdict(name, doc)
+    if not ok:
+        sys.stderr.write(f"piezoctl: {name}: the result does not meet the spec: {why}\n")
+        raise typer.Exit(EXIT_SPEC_NOT_MET)
     return doc
 
 
-@app.command()
-@guarded
-def shape(spec: Path = typer.Argument(..., help="Design spec (YAML)."),
-          out: Optional[Path] = OUT_OPT, seed: Optional[int] = SEED_OPT,
-          json_out: bool = JSON_OPT):
-    """Shaping filter of problem (13): minimize the worst-case nu-gap d(G F, G_nominal)."""
-    _stage("shape", spec, out, seed, json_out)
+def stage_command(name: str, help: str, options: dict | None = None):
+    """Register ``piezoctl NAME SPEC [--out DIR] [--seed N] [--json] [extra options]``, which
+    runs ``pipeline.STAGE_FUNCS[NAME]`` and exits with its verdict (``pipeline.VERDICTS``).
+
+    ``options``: extra command-line options as ``{param: (type, typer.Option(...))}``; their
+    values reach the stage as ``ctx.options[param]``. A new stage is its function in
+    ``pipeline.STAGE_FUNCS`` (and, if it can fail its spec, a verdict) plus one call here.
+    """
+    options = dict(options or {})
+
+    def command(**kw):
+        extra = {k: kw.pop(k) for k in options}
+        _run_stage(name, kw["spec"], kw["out"], kw["seed"], kw["json_out"], options=extra)
+
+    kwonly = inspect.Parameter.KEYWORD_ONLY
+    params = [inspect.Parameter("spec", kwonly, default=SPEC_ARG, annotation=Path),
+              inspect.Parameter("out", kwonly, default=OUT_OPT, annotation=Optional[Path]),
+              inspect.Parameter("seed", kwonly, default=SEED_OPT, annotation=Optional[int]),
+              inspect.Parameter("json_out", kwonly, default=JSON_OPT, annotation=bool)]
+    params += [inspect.Parameter(k, kwonly, default=opt, annotation=ann)
+               for k, (ann, opt) in options.items()]
+    command.__signature__ = inspect.Signature(params)
+    command.__name__ = command.__qualname__ = name
+    command.__doc__ = help
+    return app.command(name)(command)
 
 
-@app.command()
-@guarded
-def pid(spec: Path = typer.Argument(..., help="Design spec (YAML)."),
-        out: Optional[Path] = OUT_OPT, seed: Optional[int] = SEED_OPT,
-        json_out: bool = JSON_OPT):
-    """Structured PID of problem (9), solved with HKA (reads shaping.json for `auto` bound)."""
-    _stage("pid", spec, out, seed, json_out)
-
-
-@app.command()
-@guarded
-def hinf(spec: Path = typer.Argument(..., help="Design spec (YAML)."),
-         out: Optional[Path] = OUT_OPT, seed: Optional[int] = SEED_OPT,
-         json_out: bool = JSON_OPT):
-    """Full-order H-infinity comparison: augw(central plant with Pade, W1) + hinfsyn."""
-    _stage("hinf", spec, out, seed, json_out)
-
-
-@app.command()
-@guarded
-def verify(spec: Path = typer.Argument(..., help="Design spec (YAML)."),
-           out: Optional[Path] = OUT_OPT, seed: Optional[int] = SEED_OPT,
-           json_out: bool = JSON_OPT):
-    """Closed-loop step responses over the family (delay exact) and b per plant."""
-    _stage("verify", spec, out, seed, json_out)
+stage_command("shape", "Shaping filter of problem (13): minimize the worst-case nu-gap "
+                       "d(G F, G_nominal).")
+stage_command("pid", "Structured PID of problem (9), solved with HKA (reads shaping.json for "
+                     "`auto` bound); exit 1 if problem (9) is infeasible.")
+stage_command("hinf", "Full-order H-infinity comparison: augw(central plant with Pade, W1) + "
+                      "hinfsyn.")
+stage_command("verify", "Closed-loop step responses over the family (delay exact) and b per "
+                        "plant; exit 1 if the PID does not meet the performance spec.")
 
 
 @app.command()
@@ -295,8 +298,8 @@ def identify(args: List[str] = typer.Argument(..., metavar="SPEC | DATA...",
     from piezoctl.errors import InputError
 
     if len(args) == 1 and args[0].endswith((".yaml", ".yml")):
-        doc = _stage("identify", Path(args[0]), out, None, json_out,
-                     plots=False if no_plots else None)
+        doc = _run_stage("identify", Path(args[0]), out, None, json_out,
+                         plots=False if no_plots else None)
         if not json_out:
             _identify_table(doc)
         return
@@ -323,6 +326,10 @@ def identify(args: List[str] = typer.Argument(..., metavar="SPEC | DATA...",
             fixed[k.strip()] = float(v)
         except ValueError:
             raise InputError(f"--fix {k}: {v!r} is not a number") from None
+    from piezoctl.outdir import OutputDir
+
+    out_dir = out or Path("results") / "identify"
+    _out_lock = OutputDir.open(out_dir, f"--out {out_dir}")  # noqa: F841 (checked, locked first)
     exps = [load_experiment(a, time_col=col(time_col), input_col=col(input_col),
                             output_col=col(output_col), header=False if no_header else None,
                             sample_rate=sample_rate, delimiter=delimiter,
@@ -332,7 +339,6 @@ def identify(args: List[str] = typer.Argument(..., metavar="SPEC | DATA...",
     doc = {"stage": "identify", "provenance": {"files": list(args),
                                                "versions": package_versions()},
            **res.to_dict()}
-    out_dir = out or Path("results") / "identify"
     pipeline.write_identify_outputs(out_dir, res, plots=not no_plots)
     atomic_write_json(out_dir / "identify.json", doc)
     if json_out:
@@ -372,8 +378,93 @@ def schema():
     sys.stdout.write(json.dumps(json_schema(), indent=2) + "\n")
 
 
-def main():  # console-script entry point
-    app()
+@app.command()
+def check(spec: Path = SPEC_ARG, json_out: bool = JSON_OPT,
+          data: bool = typer.Option(True, "--data/--no-data",
+                                    help="Also read the measurement files of an `identify` "
+                                         "section.")):
+    """Validate a spec without computing anything: YAML, schema, semantics, referenced files.
+
+    Exit 0 when it is valid; exit 2 with every problem listed (key path and line).
+    """
+    from piezoctl.errors import SpecError
+    from piezoctl.files import read_text_file
+    from piezoctl.validate import collect
+
+    text = read_text_file(spec, "spec file", error=SpecError)
+    parsed, findings = collect(text, str(spec), spec.parent)
+    if not findings:
+        from piezoctl.errors import InputError
+        from piezoctl.problem import build_problem
+
+        try:
+            if parsed.plant.identified != "identify":
+                build_problem(parsed, base_dir=spec.parent)
+            if data and parsed.identify is not None:
+                _check_experiments(parsed, spec)
+        except InputError as exc:
+            findings.add("", str(exc))
+    doc = {"spec": str(spec), "valid": not findings,
+           "problems": [f.to_dict() for f in findings.sorted()]}
+    if json_out:
+        _emit_json(doc)
+    if findings:
+        raise SpecError(findings.format())
+    if not json_out:
+        sys.stderr.write(f"{spec}: valid spec\n")
+
+
+def _check_experiments(spec, spec_path: Path):
+    """Read every experiment of the `identify` section as the identify stage will."""
+    from piezoctl.data import load_experiment
+
+    for e in spec.identify.experiments:
+        f = Path(e.file)
+        if not f.is_absolute():
+            f = spec_path.parent / f
+        load_experiment(f, time_col=e.time_col, input_col=e.input_col, output_col=e.output_col,
+                        header=e.header, sample_rate=e.sample_rate, delimiter=e.delimiter,
+                        u_offset=e.u_offset, y_offset=e.y_offset, units=e.units, name=e.name,
+                        t_start=e.t_start, t_stop=e.t_stop)
+
+
+_COMMAND = None
+
+
+def _click_command():
+    global _COMMAND
+    if _COMMAND is None:
+        _COMMAND = typer.main.get_command(app)
+    return _COMMAND
+
+
+def run(argv: list[str] | None = None) -> int:
+    """Run the command line with ``argv`` (default ``sys.argv[1:]``) inside the boundary
+    (:mod:`piezoctl.boundary`) and return the exit code; never raises, never exits."""
+    from piezoctl import boundary
+
+    _STATE["traceback"] = False
+    args = list(sys.argv[1:] if argv is None else argv)
+
+    # click's exception base, whether typer vendors click (>= 0.2x) or depends on it
+    click_exception = next(c for c in typer.BadParameter.__mro__
+                           if c.__name__ == "ClickException")
+
+    def invoke():
+        try:
+            return _click_command().main(args=args, prog_name="piezoctl",
+                                         standalone_mode=False)
+        except click_exception as exc:  # usage errors: click's message, exit 2
+            exc.show()
+            return exc.exit_code
+        except typer.Abort:
+            raise KeyboardInterrupt from None
+
+    return boundary.run(invoke, show_traceback=lambda: _STATE["traceback"])
+
+
+def main(argv: list[str] | None = None):  # console-script entry point
+    sys.exit(run(argv))
 
 
 if __name__ == "__main__":  # pragma: no cover

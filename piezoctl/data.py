@@ -13,9 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from piezoctl.errors import DataError
+from piezoctl.errors import DataError, show
 
 MIN_SAMPLES = 50
+DATA_MAX_BYTES = 512 << 20  # read at most 512 MiB of text per measurement file
 
 
 @dataclass(frozen=True)
@@ -102,14 +103,11 @@ def load_experiment(path: str | Path, *, time_col=None, input_col=0, output_col=
         rest), the mean of the whole record (a periodic record), nothing, the mean of the first N
         samples, or a given value.
     """
+    from piezoctl.files import read_text_file
+
     p = Path(path)
     src = str(path)
-    if not p.is_file():
-        raise DataError(f"{src}: file not found")
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise DataError(f"{src}: cannot read ({exc})") from None
+    text = read_text_file(p, "measurement file", error=DataError, max_bytes=DATA_MAX_BYTES)
     delim = delimiter if delimiter not in (None, "auto") else _sniff_delimiter(text, src)
     if delim in ("\\t", "tab"):
         delim = "\t"
@@ -157,8 +155,8 @@ def load_experiment(path: str | Path, *, time_col=None, input_col=0, output_col=
         bad = np.flatnonzero(d <= 0)
         if bad.size:
             lineno = body[bad[0] + 1][0]
-            raise DataError(f"{src}:{lineno}: time does not increase ({t[bad[0] + 1]!r} after "
-                            f"{t[bad[0]]!r})")
+            raise DataError(f"{src}:{lineno}: time does not increase ({show(t[bad[0] + 1])} "
+                            f"after {show(t[bad[0]])})")
         if n > 2 and np.max(np.abs(d - d.mean())) > 1e-3 * d.mean():
             i = int(np.argmax(np.abs(d - d.mean())))
             raise DataError(f"{src}:{body[i + 1][0]}: time step {d[i]:.6g} s differs from the "

@@ -13,6 +13,11 @@ name or opening parenthesis: ``2s``, ``2(s+1)``, ``(s+1)(s+2)``, ``k(s+39850)``.
 ``exp(-T*s)`` is an input delay of T seconds (``exp(c - T*s)`` also carries the gain e^c).
 Exponents must be integer constants. Every other name is a parameter of a family.
 
+Parsing and evaluation are bounded whatever the text: at most ``MAX_LENGTH`` characters,
+``MAX_DEPTH`` levels of nesting (a chain ``a + b + ...`` or ``a * b * ...`` is one n-ary node,
+so its length adds no depth) and polynomials of degree ``MAX_ORDER``; each limit is reported
+as an :class:`~piezoctl.errors.ExpressionError` pointing at the place it was reached.
+
 An expression evaluates to a batch of rational functions with delay,
 ``num(s)/den(s) * exp(-delay*s)``, one per parameter vector, with coefficient arrays of shape
 (batch, n_coef) so that a whole parameter batch is handled without a Python loop.
@@ -25,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from piezoctl.errors import ExpressionError
+from piezoctl.errors import ExpressionError, show
 
 _FUNCTIONS = {"exp"}
 _CONSTANTS = {"pi": np.pi}
@@ -35,6 +40,11 @@ _TOKEN = re.compile(
     r"|(?P<name>[A-Za-z_][A-Za-z_0-9]*)"
     r"|(?P<op>\*\*|[-+*/^()])"
 )
+
+# Limits that keep parsing and evaluation bounded (stack, time and memory) whatever the text:
+MAX_LENGTH = 10_000   # characters of one expression
+MAX_DEPTH = 100       # nesting: parentheses, exp(...), powers and signs inside each other
+MAX_ORDER = 64        # polynomial degree of any intermediate numerator or denominator
 
 
 @dataclass(frozen=True)
@@ -62,10 +72,14 @@ def tokenize(text: str) -> list[Token]:
 # --- AST -----------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Node:
-    op: str  # 'num', 's', 'param', 'add', 'sub', 'mul', 'div', 'neg', 'pow', 'exp'
+    """AST node. ``sum`` and ``prod`` are n-ary (a flat chain of any length adds no depth):
+    ``args`` are the operands and ``value`` the tuple of (operator, position) joining operand
+    i to the ones before it ('+'/'-' resp. '*'/'/')."""
+
+    op: str  # 'num', 's', 'param', 'sum', 'prod', 'neg', 'pow', 'exp'
     pos: int
     args: tuple = ()
-    value: float | str | int | None = None
+    value: float | str | int | tuple | None = None
 
 
 class _Parser:
@@ -73,6 +87,7 @@ class _Parser:
         self.text = text
         self.tokens = tokenize(text)
         self.i = 0
+        self.depth = 0
 
     @property
     def tok(self) -> Token:
@@ -89,6 +104,11 @@ class _Parser:
             return t
         return None
 
+    def enter(self, tok: Token):
+        self.depth += 1
+        if self.depth > MAX_DEPTH:
+            self.error(f"expression nested more than {MAX_DEPTH} levels deep", tok)
+
     def parse(self) -> Node:
         if self.tok.kind == "end":
             self.error("empty expression")
@@ -98,54 +118,72 @@ class _Parser:
         return node
 
     def expr(self) -> Node:
-        node = self.term()
+        first = self.term()
+        args, ops = [first], []
         while (t := self.accept("+", "-")) is not None:
-            node = Node("add" if t.text == "+" else "sub", t.pos, (node, self.term()))
-        return node
+            ops.append((t.text, t.pos))
+            args.append(self.term())
+        return first if not ops else Node("sum", first.pos, tuple(args), tuple(ops))
 
     def _starts_atom(self) -> bool:
         t = self.tok
         return t.kind in ("num", "name") or (t.kind == "op" and t.text == "(")
 
     def term(self) -> Node:
-        node = self.unary()
+        first = self.unary()
+        args, ops = [first], []
         while True:
             t = self.accept("*", "/")
             if t is not None:
-                node = Node("mul" if t.text == "*" else "div", t.pos, (node, self.unary()))
+                ops.append((t.text, t.pos))
+                args.append(self.unary())
             elif self._starts_atom():
                 pos = self.tok.pos
                 if self.tok.kind == "num" and self.tokens[self.i - 1].kind == "num":
                     self.error("two numbers in a row")
-                node = Node("mul", pos, (node, self.power()))
+                ops.append(("*", pos))
+                args.append(self.power())
             else:
-                return node
+                return first if not ops else Node("prod", first.pos, tuple(args), tuple(ops))
 
     def unary(self) -> Node:
-        t = self.accept("-", "+")
-        if t is not None:
-            operand = self.unary()
-            return Node("neg", t.pos, (operand,)) if t.text == "-" else operand
-        return self.power()
+        negative, first = False, None
+        while (t := self.accept("-", "+")) is not None:  # a run of signs: no recursion
+            first = first or t
+            negative ^= t.text == "-"
+        operand = self.power()
+        return Node("neg", first.pos, (operand,)) if negative else operand
 
     def power(self) -> Node:
         base = self.atom()
         t = self.accept("^", "**")
         if t is not None:
-            return Node("pow", t.pos, (base, self.unary()))
+            self.enter(t)
+            exponent = self.unary()
+            self.depth -= 1
+            return Node("pow", t.pos, (base, exponent))
         return base
 
     def atom(self) -> Node:
         t = self.tok
         if t.kind == "num":
             self.i += 1
-            return Node("num", t.pos, value=float(t.text))
+            value = float(t.text)
+            if not np.isfinite(value):
+                self.error(f"the number {t.text} is too large for double precision "
+                           f"(at most about 1.8e308)", t)
+            if value == 0 and any(c in "123456789" for c in t.text.lower().split("e")[0]):
+                self.error(f"the number {t.text} is too small for double precision (it would "
+                           f"be 0)", t)
+            return Node("num", t.pos, value=value)
         if t.kind == "name":
             self.i += 1
             if t.text in _FUNCTIONS:
                 if self.accept("(") is None:
                     self.error(f"expected '(' after {t.text}")
+                self.enter(t)
                 arg = self.expr()
+                self.depth -= 1
                 if self.accept(")") is None:
                     self.error("expected ')'")
                 return Node(t.text, t.pos, (arg,))
@@ -154,8 +192,10 @@ class _Parser:
             if t.text in _CONSTANTS:
                 return Node("num", t.pos, value=_CONSTANTS[t.text])
             return Node("param", t.pos, value=t.text)
-        if self.accept("(") is not None:
+        if (p := self.accept("(")) is not None:
+            self.enter(p)
             node = self.expr()
+            self.depth -= 1
             if self.accept(")") is None:
                 self.error("expected ')' to close the parenthesis")
             return node
@@ -165,23 +205,28 @@ class _Parser:
 
 
 def parse(text: str) -> Node:
-    """Parse ``text`` into an AST; raises :class:`ExpressionError` pointing at the bad character."""
+    """Parse ``text`` into an AST; raises :class:`ExpressionError` pointing at the bad character.
+
+    Bounded whatever the input: at most :data:`MAX_LENGTH` characters and :data:`MAX_DEPTH`
+    levels of nesting (the parser recurses once per level, never per term of a chain).
+    """
     if not isinstance(text, str):
         raise ExpressionError(f"expected an expression string, got {type(text).__name__}")
+    if len(text) > MAX_LENGTH:
+        raise ExpressionError(f"the expression is {len(text)} characters long; piezoctl reads "
+                              f"at most {MAX_LENGTH}", text)
     return _Parser(text).parse()
 
 
 def parameter_names(node: Node) -> list[str]:
     """Names of the parameters in order of first appearance."""
     out: list[str] = []
-
-    def walk(n: Node):
+    stack = [node]
+    while stack:  # depth-first, left to right, without recursion
+        n = stack.pop()
         if n.op == "param" and n.value not in out:
             out.append(n.value)
-        for a in n.args:
-            walk(a)
-
-    walk(node)
+        stack.extend(reversed(n.args))
     return out
 
 
@@ -270,9 +315,20 @@ class Expression:
         for k, a in arrays.items():
             if a.ndim != 1 or a.shape[0] not in (1, batch):
                 raise ExpressionError(f"parameter {k}: expected a scalar or an array of {batch}")
-        out = self._eval(self.tree, arrays, batch)
-        num = poly_trim(out.num)
-        den = poly_trim(out.den)
+        with np.errstate(all="ignore"):  # overflow is checked below, not warned about
+            out = self._eval(self.tree, arrays, batch)
+            bad = ~(np.all(np.isfinite(out.num), axis=1) & np.all(np.isfinite(out.den), axis=1)
+                    & np.isfinite(out.delay))
+            if np.any(bad):
+                where = ""
+                if self.params:
+                    i = int(np.flatnonzero(bad)[0])
+                    where = " at " + ", ".join(f"{k}={show(arrays[k][min(i, len(arrays[k]) - 1)])}"
+                                               for k in self.params)
+                raise ExpressionError(f"the coefficients overflow double precision{where}",
+                                      self.text)
+            num = poly_trim(out.num)
+            den = poly_trim(out.den)
         if np.any(np.all(den == 0, axis=1)):
             raise ExpressionError("division by zero (the denominator is identically 0)",
                                   self.text)
@@ -280,8 +336,26 @@ class Expression:
                              np.broadcast_to(den, (batch, den.shape[1])).copy(),
                              np.broadcast_to(out.delay, (batch,)).copy())
 
-    def _err(self, msg: str, node: Node):
-        raise ExpressionError(msg, self.text, node.pos)
+    def _err(self, msg: str, where: Node | int):
+        raise ExpressionError(msg, self.text, where if isinstance(where, int) else where.pos)
+
+    def _order(self, r: RationalBatch, pos: int):
+        if max(r.num.shape[1], r.den.shape[1]) - 1 > MAX_ORDER:
+            self._err(f"a numerator or denominator of degree above {MAX_ORDER}, the largest "
+                      f"order piezoctl handles", pos)
+
+    def _add(self, a: RationalBatch, b: RationalBatch, subtract: bool, pos: int
+             ) -> RationalBatch:
+        if not np.allclose(a.delay, b.delay, rtol=1e-12, atol=1e-15):
+            self._err("terms with different delays cannot be added "
+                      "(a sum of delays is not a rational function times one delay)", pos)
+        bn = -b.num if subtract else b.num
+        if a.den.shape == b.den.shape and np.array_equal(a.den, b.den):
+            return RationalBatch(poly_add(a.num, bn), a.den, a.delay)
+        out = RationalBatch(poly_add(poly_mul(a.num, b.den), poly_mul(bn, a.den)),
+                            poly_mul(a.den, b.den), a.delay)
+        self._order(out, pos)
+        return out
 
     def _eval(self, n: Node, vals: dict, B: int) -> RationalBatch:
         op = n.op
@@ -294,31 +368,28 @@ class Expression:
         if op == "neg":
             a = self._eval(n.args[0], vals, B)
             return RationalBatch(-a.num, a.den, a.delay)
-        if op in ("add", "sub"):
-            a = self._eval(n.args[0], vals, B)
-            b = self._eval(n.args[1], vals, B)
-            if not np.allclose(a.delay, b.delay, rtol=1e-12, atol=1e-15):
-                self._err("terms with different delays cannot be added "
-                          "(a sum of delays is not a rational function times one delay)", n)
-            bn = -b.num if op == "sub" else b.num
-            if a.den.shape == b.den.shape and np.array_equal(a.den, b.den):
-                return RationalBatch(poly_add(a.num, bn), a.den, a.delay)
-            return RationalBatch(poly_add(poly_mul(a.num, b.den), poly_mul(bn, a.den)),
-                                 poly_mul(a.den, b.den), a.delay)
-        if op == "mul":
-            a = self._eval(n.args[0], vals, B)
-            b = self._eval(n.args[1], vals, B)
-            return RationalBatch(poly_mul(a.num, b.num), poly_mul(a.den, b.den),
-                                 a.delay + b.delay)
-        if op == "div":
-            a = self._eval(n.args[0], vals, B)
-            b = self._eval(n.args[1], vals, B)
-            if np.any(b.delay != 0):
-                self._err("dividing by a delay gives a prediction exp(+T*s), which is not causal",
-                          n)
-            if np.any(np.all(b.num == 0, axis=1)):
-                self._err("division by zero", n)
-            return RationalBatch(poly_mul(a.num, b.den), poly_mul(a.den, b.num), a.delay)
+        if op == "sum":
+            out = self._eval(n.args[0], vals, B)
+            for (sym, pos), arg in zip(n.value, n.args[1:]):
+                out = self._add(out, self._eval(arg, vals, B), sym == "-", pos)
+            return out
+        if op == "prod":
+            out = self._eval(n.args[0], vals, B)
+            for (sym, pos), arg in zip(n.value, n.args[1:]):
+                b = self._eval(arg, vals, B)
+                if sym == "*":
+                    out = RationalBatch(poly_mul(out.num, b.num), poly_mul(out.den, b.den),
+                                        out.delay + b.delay)
+                else:
+                    if np.any(b.delay != 0):
+                        self._err("dividing by a delay gives a prediction exp(+T*s), which is "
+                                  "not causal", pos)
+                    if np.any(np.all(b.num == 0, axis=1)):
+                        self._err("division by zero", pos)
+                    out = RationalBatch(poly_mul(out.num, b.den), poly_mul(out.den, b.num),
+                                        out.delay)
+                self._order(out, pos)
+            return out
         if op == "pow":
             base = self._eval(n.args[0], vals, B)
             ex = self._eval(n.args[1], vals, B)
@@ -330,6 +401,9 @@ class Expression:
             if not np.all(e == e[0]) or e[0] != round(e[0]) or abs(e[0]) > 64:
                 self._err("an exponent must be a constant integer (|n| <= 64)", n)
             k = int(round(e[0]))
+            if abs(k) * max(base.num.shape[1] - 1, base.den.shape[1] - 1) > MAX_ORDER:
+                self._err(f"the power has degree above {MAX_ORDER}, the largest order piezoctl "
+                          f"handles", n)
             if k < 0:
                 if np.any(base.delay != 0):
                     self._err("a delay cannot be raised to a negative power (not causal)", n)

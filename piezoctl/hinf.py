@@ -15,8 +15,26 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from piezoctl.errors import InputError
-from piezoctl.system import DelayTF
+from piezoctl.errors import InputError, NumericalError, clip, show
+from piezoctl.system import DelayTF, weight_problem
+
+
+def hinf_problem(G: DelayTF, W1: DelayTF) -> str | None:
+    """Why ``augw(G, W1, W2)`` + ``hinfsyn`` cannot be solved, or None; checked before the
+    synthesis because SLICOT then fails late or does not finish: W1 must be a stable rational
+    weight (its state is not observed by the controller, so an unstable or marginal W1 is not
+    detectable), and G must have no pole on the imaginary axis (the exogenous input does not
+    reach the plant's states, so such a pole makes the Riccati equations unsolvable)."""
+    why = weight_problem(W1, "W1")
+    if why:
+        return why
+    p = G.poles()
+    axis = p[np.abs(p.real) <= 1e-9 * np.maximum(1.0, np.abs(p))]
+    if axis.size:
+        return (f"the central plant has a pole on the imaginary axis (s = "
+                f"{show(complex(axis[0]))}), which the mixed-sensitivity H-infinity problem "
+                f"cannot handle; set hinf.enabled: false, or give the plant some damping")
+    return None
 
 
 @dataclass(frozen=True)
@@ -51,18 +69,28 @@ def design_hinf(G: DelayTF, W1: DelayTF, *, pade_order: int = 2, control_weight:
 
     import control
     from slycot import sb10ad
+    from slycot.exceptions import SlycotError
 
-    if control_weight <= 0:
+    if not (np.isfinite(control_weight) and control_weight > 0):
         raise InputError("hinf.control_weight must be > 0 (D12 must have full rank)")
+    why = hinf_problem(G, W1)
+    if why:
+        raise InputError(f"hinf: {why}")
     Gp = G.pade(pade_order) if G.delay > 0 else G
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", FutureWarning)  # augw uses the deprecated connect()
-        P = control.augw(control.ss(Gp.to_control()), control.tf(W1.num, W1.den),
-                         control.tf([control_weight], [1.0]))
-    _, _, gam_opt, _ = control.hinfsyn(P, 1, 1)
-    gam = float(gam_opt) * (1.0 + gamma_relax)
-    n, m, p = P.nstates, P.ninputs, P.noutputs
-    out = sb10ad(n, m, p, 1, 1, gam, P.A, P.B, P.C, P.D, job=4)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)  # augw uses the deprecated connect()
+            P = control.augw(control.ss(Gp.to_control()), control.tf(W1.num, W1.den),
+                             control.tf([control_weight], [1.0]))
+        _, _, gam_opt, _ = control.hinfsyn(P, 1, 1)
+        gam = float(gam_opt) * (1.0 + gamma_relax)
+        if not np.isfinite(gam):
+            raise ArithmeticError(f"gamma_opt = {gam_opt}")
+        n, m, p = P.nstates, P.ninputs, P.noutputs
+        out = sb10ad(n, m, p, 1, 1, gam, P.A, P.B, P.C, P.D, job=4)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError, SlycotError) as exc:
+        raise NumericalError(f"hinf: the H-infinity synthesis failed for this plant and weight "
+                             f"({type(exc).__name__}: {clip(str(exc), 200)})") from None
     K = control.ss(out[1], out[2], out[3], out[4])
     Kt = control.tf(K)
     num, den = np.asarray(Kt.num[0][0], float), np.asarray(Kt.den[0][0], float)

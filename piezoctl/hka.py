@@ -130,6 +130,11 @@ def hka(cost: Callable[[np.ndarray], np.ndarray | tuple[np.ndarray, np.ndarray]]
         z = np.where(logs, np.log(np.where(logs, x, 1.0)), x)
         return np.divide(z - llo, width, out=np.full_like(z, 0.5), where=width > 0)
 
+    if not (isinstance(seed, np.random.Generator) or seed is None or (
+            isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0)):
+        raise InputError(f"HKA: the seed must be an integer >= 0, got {seed!r}")
+    if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 1):
+        raise InputError(f"HKA: max_iter must be an integer >= 1, got {max_iter!r}")
     sign = -1.0 if maximize else 1.0
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
 

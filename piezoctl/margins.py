@@ -19,10 +19,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import brentq
 
-from piezoctl.errors import UnsupportedError
+from piezoctl.errors import InputError, NumericalError, UnsupportedError, show
 from piezoctl.grids import refine_max, refine_min, seeded_grid
 from piezoctl.roots import batch_roots, mirror
-from piezoctl.system import DelayTF, as_system
+from piezoctl.system import DelayTF, as_system, weight_problem
 
 
 @dataclass(frozen=True)
@@ -169,6 +169,7 @@ def loop_stability(G, K) -> LoopStability:
     else:
         pts = [0.0] + list(cross)
         total = 0.0
+        size = 0.0  # magnitude of the summed phases: the rounding error of the count scales with it
         for i in range(len(pts) - 1):
             a, b = pts[i], pts[i + 1]
             mid = np.sqrt(a * b) if a > 0 else b / 2
@@ -177,7 +178,9 @@ def loop_stability(G, K) -> LoopStability:
             Lb = Lc(b)
             if above:
                 ea = 0.0 if La is None else np.angle(1 + 1 / La)
-                total += phi(b) - phi(a if a > 0 else 0.0) + np.angle(1 + 1 / Lb) - ea
+                pb, pa = phi(b), phi(a if a > 0 else 0.0)
+                size += abs(pb) + abs(pa)
+                total += pb - pa + np.angle(1 + 1 / Lb) - ea
             else:
                 ea = 0.0 if La is None else np.angle(1 + La)
                 total += np.angle(1 + Lb) - ea
@@ -185,9 +188,16 @@ def loop_stability(G, K) -> LoopStability:
         arc0 = -l0 * np.pi if l0 > 0 else 0.0
         theta = 2 * total + tail + arc0
     wno = theta / (2 * np.pi)
+    # the count is an integer up to rounding: about 1e-15 relative to the phases summed (a long
+    # delay above crossover turns the phase by w T, which can be large)
+    tol = 1e-6 + 1e-13 * (size if len(cross) else 0.0)
+    if tol > 0.25 or abs(wno - round(wno)) > tol:
+        raise NumericalError(
+            f"loop_stability: the Nyquist count {wno:.6g} is not an integer within rounding "
+            f"({tol:.2g}): the phase the delay {show(L.delay)} s accumulates up to the gain "
+            f"crossover{'s' if len(cross) > 1 else ''} ({show(max(cross))} rad/s) is beyond "
+            f"double precision")
     Z = P - int(round(wno))
-    if abs(wno - round(wno)) > 1e-6:
-        raise AssertionError(f"Nyquist count is not an integer ({wno})")  # pragma: no cover
     stable = (Z == 0) and not marginal
     return LoopStability(stable, Z, tuple(float(c) for c in cross),
                          "exact Nyquist count at the gain crossovers (delay exact)",
@@ -263,6 +273,9 @@ def weighted_sensitivity_norm(G, K, W, stability: LoopStability | None = None) -
 
     ``stability``: the :func:`loop_stability` result of [G, K] when it is already known."""
     G, K, W = as_system(G, "G"), as_system(K, "K"), as_system(W, "W")
+    why = weight_problem(W, "W")
+    if why:
+        raise InputError(why)
     st = loop_stability(G, K) if stability is None else stability
     if not st.stable:
         return NormResult(np.inf, np.nan, False)

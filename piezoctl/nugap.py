@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from piezoctl.errors import InputError
+from piezoctl.errors import InputError, NumericalError, show
 from piezoctl.expr import RationalBatch, poly_add, poly_mul
 from piezoctl.family import batch_pairs
 from piezoctl.grids import refine_max, seeded_grid
@@ -34,6 +34,7 @@ from piezoctl.roots import mirror, rhp_count
 from piezoctl.system import DelayTF, as_system
 
 SAME_DELAY_TOL = 1e-15
+SWEEP_ROUNDS = 12  # refinements of the winding sweep's grid (each at most doubles it)
 
 
 def chordal(p1, p2) -> np.ndarray:
@@ -193,13 +194,18 @@ def nugap(P1, P2, *, method: str = "auto", per_decade: int = 60) -> NugapResult:
                            "exact winding test; supremum on a seeded, refined frequency grid",
                            detail)
     # different delays (or forced grid method): frequency sweep
-    w = _sweep_grid(G1, G2, per_decade)
+    w, resolved = _sweep_grid(G1, G2, per_decade)
     r1, r2 = _batch_of(G1), _batch_of(G2)
     n1, d1 = batch_pairs(r1, w)
     n2, d2 = batch_pairs(r2, w)
     ok, detail = _winding_grid(n1, d1, n2, d2, w, r1, r2)
     sup, wpk = _chordal_sup(G1, G2, per_decade, grid=w)
     ok = bool(ok[0])
+    if ok and not resolved:
+        raise NumericalError(
+            f"nugap: the phase of 1 + P2~ P1 is still not resolved after {SWEEP_ROUNDS} "
+            f"refinements of the frequency grid ({len(w)} points; the delays differ by "
+            f"{show(abs(G1.delay - G2.delay))} s), so the winding number cannot be trusted")
     return NugapResult(sup if ok else 1.0, ok, wpk, sup,
                        "winding number from a frequency sweep (delays differ); supremum on a "
                        "seeded, refined frequency grid", detail)
@@ -221,6 +227,9 @@ def _chordal_sup(G1: DelayTF, G2: DelayTF, per_decade: int, grid=None) -> tuple[
         return chordal_pairs(n1, d1, n2, d2)
 
     vals = k_of(grid)
+    if not np.all(np.isfinite(vals)):
+        raise NumericalError("nugap: the chordal distance is not finite on the frequency grid "
+                             "(the frequency responses overflow double precision)")
     sup, wpk = refine_max(k_of, grid, vals, n_peaks=6)
     k0 = float(k_of(np.array([0.0]))[0])
     if k0 >= sup:
@@ -233,11 +242,12 @@ def _chordal_sup(G1: DelayTF, G2: DelayTF, per_decade: int, grid=None) -> tuple[
     return float(sup), float(wpk)
 
 
-def _sweep_grid(G1: DelayTF, G2: DelayTF, per_decade: int) -> np.ndarray:
-    """Grid for the winding sweep: seeded, then refined until phase steps of g are < pi/8."""
+def _sweep_grid(G1: DelayTF, G2: DelayTF, per_decade: int) -> tuple[np.ndarray, bool]:
+    """Grid for the winding sweep: seeded, then refined until phase steps of g are < pi/8
+    (at most SWEEP_ROUNDS times); returns (grid, whether the phase is resolved)."""
     T = max(G1.delay, G2.delay)
     w = seeded_grid(_roots_of(G1, G2), delay=T, per_decade=per_decade, span=4)
-    for _ in range(12):
+    for _ in range(SWEEP_ROUNDS):
         n1, d1 = G1.pair(w)
         n2, d2 = G2.pair(w)
         N = np.conj(d2) * d1 + np.conj(n2) * n1
@@ -245,10 +255,10 @@ def _sweep_grid(G1: DelayTF, G2: DelayTF, per_decade: int) -> np.ndarray:
         jump = (np.abs(np.diff(np.unwrap(np.angle(N)))) > np.pi / 8) | (
             np.abs(np.diff(np.unwrap(np.angle(D)))) > np.pi / 8)
         if not jump.any():
-            break
+            return w, True
         mids = np.sqrt(w[:-1][jump] * w[1:][jump])
         w = np.unique(np.concatenate([w, mids]))
-    return w
+    return w, False
 
 
 def spectral_factor(n: np.ndarray, d: np.ndarray) -> np.ndarray:

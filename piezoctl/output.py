@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import dataclasses
 import hashlib
 import json
@@ -12,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-EXIT_OK = 0
-EXIT_SPEC_NOT_MET = 1
-EXIT_INPUT_ERROR = 2
+from piezoctl.boundary import (EXIT_INPUT_ERROR, EXIT_INTERNAL_ERROR, EXIT_OK,  # noqa: F401
+                               EXIT_SIGINT, EXIT_SIGTERM, EXIT_SPEC_NOT_MET)
+from piezoctl.errors import OutputError
 
 
 def jsonable(obj):
@@ -51,22 +53,71 @@ def dumps(obj, indent: int | None = 2) -> str:
     return json.dumps(jsonable(obj), indent=indent, allow_nan=False)
 
 
-def atomic_write_text(path: str | Path, text: str) -> Path:
-    """Write ``text`` to ``path`` atomically: temporary file in the same folder, fsync, replace."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+_UMASK: int | None = None
+_ROOT: contextvars.ContextVar[Path | None] = contextvars.ContextVar("piezoctl_output_root",
+                                                                   default=None)
+
+
+def file_mode() -> int:
+    """Mode of a new file under the process umask (0o666 & ~umask), as ``open`` would give it;
+    ``mkstemp`` alone gives 0o600."""
+    global _UMASK
+    if _UMASK is None:
+        old = os.umask(0o022)
+        os.umask(old)
+        _UMASK = old
+    return 0o666 & ~_UMASK
+
+
+@contextlib.contextmanager
+def confined(root: str | Path):
+    """Inside this block every atomic write must land in ``root`` or below it: a file name
+    built from user text (a spec name, an experiment name) cannot escape the output folder."""
+    token = _ROOT.set(Path(root).resolve())
     try:
+        yield
+    finally:
+        _ROOT.reset(token)
+
+
+def _check_confined(path: Path):
+    root = _ROOT.get()
+    if root is None:
+        return
+    target = path.parent.resolve() / path.name
+    if target != root and root not in target.parents:
+        raise OutputError(f"{path}: refusing to write outside the output folder {root}")
+
+
+def atomic_write_text(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` atomically: temporary file in the same folder, fsync, replace.
+
+    The file gets the mode the umask gives new files; a write that fails (disk full, no
+    permission) leaves neither the temporary file nor a partial ``path``, and is reported as an
+    :class:`~piezoctl.errors.OutputError` naming the file.
+    """
+    path = Path(path)
+    _check_confined(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
+    try:
+        if hasattr(os, "fchmod"):
+            os.fchmod(fd, file_mode())
         with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
             fh.write(text)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(exc, OSError):
+            raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
         raise
     return path
 

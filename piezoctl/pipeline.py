@@ -4,6 +4,12 @@ Each stage writes ``<stage>.json`` in the output folder (atomically, with the se
 versions and the spec hash); a stage that needs an upstream result reads it from there and
 refuses an artifact made from another spec or seed. ``run_design`` runs every stage, writes CSVs
 and plots, and writes ``results.json`` last: an interrupted run leaves no ``results.json``.
+
+Before any stage runs, :func:`open_context` validates the whole spec (one pass, every problem
+reported), then opens the output folder (:mod:`piezoctl.outdir`: path policy, created and
+checked writable, locked against a concurrent run) and confines every write to it. A stage's
+own verdict (:data:`VERDICTS`) gives the exit code of its command: 1 when its result does not
+meet the spec.
 """
 
 from __future__ import annotations
@@ -39,9 +45,28 @@ class Context:
     plots: bool | None = None       # None: the spec's output.plots
     extra_files: list = None        # files written by stages besides their artifact
     _problem: Problem | None = None
+    outdir: object = None           # the locked piezoctl.outdir.OutputDir (None: not opened)
+    options: dict = None            # extra options of the stage's command
+    _confined: object = None
 
     def __post_init__(self):
         self.extra_files = []
+        self.options = {}
+
+    # a run holds its output folder (lock, confinement) from open_context to close
+    def close(self):
+        if self._confined is not None:
+            self._confined.__exit__(None, None, None)
+            self._confined = None
+        if self.outdir is not None:
+            self.outdir.close()
+            self.outdir = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
 
     @property
     def do_plots(self) -> bool:
@@ -73,18 +98,31 @@ class Context:
 
 
 def open_context(spec_path, out=None, seed=None, quiet=False) -> Context:
+    """Validate the spec (every problem at once), open and lock the output folder; use as
+    ``with open_context(...) as ctx:`` so the lock is released."""
     from rich.console import Console
+
+    from piezoctl.outdir import OutputDir, choose
+    from piezoctl.output import confined
 
     spec, text = load_spec(spec_path)
     path = Path(spec_path)
     if seed is not None:
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise InputError(f"--seed: expected an integer >= 0, got {seed!r}")
         spec = spec.model_copy(update={"seed": int(seed)})
-    name = spec.name or path.stem
-    out_dir = Path(out) if out is not None else Path(spec.output.dir or Path("results") / name)
+    out_dir, label = choose(out, spec, path)
     console = Console(stderr=True, highlight=False, quiet=False)
     ctx = Context(spec, text, path, out_dir, spec.seed, quiet, console)
     if spec.plant.identified != "identify":
-        ctx.problem  # noqa: B018 (validate the spec's numbers before any stage runs)
+        ctx.problem  # noqa: B018 (the spec's numbers, before anything is written)
+    ctx.outdir = OutputDir.open(out_dir, label)
+    try:
+        ctx._confined = confined(out_dir)
+        ctx._confined.__enter__()
+    except BaseException:
+        ctx.close()
+        raise
     return ctx
 
 
@@ -94,18 +132,25 @@ def write_artifact(ctx: Context, stage: str, doc: dict) -> Path:
 
 
 def read_artifact(ctx: Context, stage: str) -> dict:
+    from piezoctl.files import ARTIFACT_MAX_BYTES, read_text_file
+
     p = ctx.out / ARTIFACT[stage]
-    if not p.is_file():
+    if not p.exists():
         raise InputError(f"{p} not found: run `piezoctl {stage} {ctx.path} --out {ctx.out}` "
                          f"first (or `piezoctl design`)")
+    text = read_text_file(p, f"{stage} artifact", max_bytes=ARTIFACT_MAX_BYTES)
     try:
-        doc = json.loads(p.read_text())
+        doc = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise InputError(f"{p}: not valid JSON ({exc})") from None
-    prov = doc.get("provenance", {})
-    if prov.get("spec_hash") != text_hash(ctx.text) or prov.get("seed") != ctx.seed:
-        raise InputError(f"{p} was made from another spec or seed: rerun `piezoctl {stage}` "
-                         f"(or `piezoctl design`)")
+        raise InputError(f"{p}: not valid JSON ({exc}): rerun `piezoctl {stage}`") from None
+    prov = doc.get("provenance", {}) if isinstance(doc, dict) else {}
+    if prov.get("spec_hash") != text_hash(ctx.text):
+        raise InputError(f"{p} was made from another spec (or an earlier version of "
+                         f"{ctx.path}): rerun `piezoctl {stage}` (or `piezoctl design`)")
+    if prov.get("seed") != ctx.seed:
+        raise InputError(f"{p} was made with seed {prov.get('seed')}, this run uses seed "
+                         f"{ctx.seed}: rerun `piezoctl {stage}` with the same seed (or "
+                         f"`piezoctl design`)")
     return doc
 
 
@@ -358,10 +403,34 @@ STAGE_FUNCS = {"identify": stage_identify, "nugap": stage_nugap, "shape": stage_
                "hinf": stage_hinf, "verify": stage_verify}
 
 
-def run_stage(name: str, spec_path, out=None, seed=None, quiet=False, plots=None) -> dict:
-    ctx = open_context(spec_path, out, seed, quiet)
-    ctx.plots = plots
-    return _with_progress(ctx, lambda: STAGE_FUNCS[name](ctx))
+# A stage's own verdict: (meets the spec, why not), from its artifact document; the stage's
+# command exits 1 when it is False. `design` combines them (see combine: the PID's problem (9)
+# and its verification). A new stage with a pass/fail criterion registers one here.
+VERDICTS = {
+    "pid": lambda d: (bool(d["feasible"]), "problem (9) is infeasible for the PID: "
+                      + str(d.get("explanation") or "")),
+    "verify": lambda d: (bool(d["pid"]["meets_spec"]), "the PID's verification over the family "
+                         "does not meet the performance spec: " + ", ".join(
+                             k for k, ok in d["pid"]["passes"].items() if not ok) + " not met"),
+}
+
+
+def stage_verdict(name: str, doc: dict) -> tuple[bool, str]:
+    """(meets the spec, reason) of stage ``name``'s result; stages without a criterion pass."""
+    v = VERDICTS.get(name)
+    return (True, "") if v is None else v(doc)
+
+
+def run_stage(name: str, spec_path, out=None, seed=None, quiet=False, plots=None,
+              options: dict | None = None) -> dict:
+    """Run stage ``name`` alone; ``options``: the stage command's extra options (read by the
+    stage as ``ctx.options``)."""
+    if name not in STAGE_FUNCS:
+        raise InputError(f"unknown stage {name!r} (stages: {', '.join(STAGE_FUNCS)})")
+    with open_context(spec_path, out, seed, quiet) as ctx:
+        ctx.plots = plots
+        ctx.options = dict(options or {})
+        return _with_progress(ctx, lambda: STAGE_FUNCS[name](ctx))
 
 
 def _with_progress(ctx: Context, fn):
@@ -379,8 +448,12 @@ def _with_progress(ctx: Context, fn):
 # --- the whole design --------------------------------------------------------------------------
 def run_design(spec_path, out=None, seed=None, quiet=False, plots=None) -> tuple[dict, int]:
     """Run every stage in order; returns (results document, exit code)."""
-    ctx = open_context(spec_path, out, seed, quiet)
-    ctx.plots = plots
+    with open_context(spec_path, out, seed, quiet) as ctx:
+        ctx.plots = plots
+        return _run_design(ctx)
+
+
+def _run_design(ctx: Context) -> tuple[dict, int]:
     ctx.out.mkdir(parents=True, exist_ok=True)
     final = ctx.out / "results.json"
     if final.exists():

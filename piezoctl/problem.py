@@ -37,14 +37,21 @@ def _box_from_identified(path: str | Path, base: Path | None) -> dict[str, tuple
     p = Path(path)
     if not p.is_absolute() and base is not None:
         p = base / p
+    from piezoctl.files import ARTIFACT_MAX_BYTES, read_text_file
+
+    text = read_text_file(p, "identify.json", error=SpecError, max_bytes=ARTIFACT_MAX_BYTES)
     try:
-        doc = json.loads(p.read_text())
+        doc = json.loads(text)
         box = doc["box"]
-        return {k: (float(v[0]), float(v[1])) for k, v in box.items()}
-    except FileNotFoundError:
-        raise SpecError(f"plant.identified: file not found: {p}") from None
-    except (KeyError, TypeError, ValueError, json.JSONDecodeError) as exc:
+        out = {str(k): (float(v[0]), float(v[1])) for k, v in box.items()}
+    except (KeyError, TypeError, ValueError, IndexError, AttributeError) as exc:
         raise SpecError(f"plant.identified: {p} has no valid 'box' ({exc})") from None
+    bad = [k for k, (lo, hi) in out.items() if not (np.isfinite(lo) and np.isfinite(hi)
+                                                    and lo <= hi)]
+    if bad:
+        raise SpecError(f"plant.identified: {p}: the box of {', '.join(bad)} is not a finite "
+                        f"[low, high]")
+    return out
 
 
 def build_problem(spec: Spec, base_dir: Path | None = None,

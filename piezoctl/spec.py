@@ -9,52 +9,158 @@ Every problem in a spec is reported at once with its key path, e.g.
 from __future__ import annotations
 
 import re
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal, Optional, Union
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, \
-    model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from piezoctl.errors import SpecError
 
-# --- YAML loading with YAML 1.2-style floats -------------------------------------------------
+# --- YAML loading: YAML 1.2 scalars, duplicate keys, line numbers ------------------------------
 _FLOAT_RE = re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?(?:[eE][-+]?[0-9]+)
     |[-+]?\.[0-9_]+(?:[eE][-+]?[0-9]+)?
     |[-+]?(?:[0-9][0-9_]*)\.[0-9_]*
     |[-+]?\.(?:inf|Inf|INF)
     |\.(?:nan|NaN|NAN))$""", re.X)
+_INT_RE = re.compile(r"^(?:[-+]?[0-9][0-9_]*|0o[0-7_]+|0x[0-9a-fA-F_]+)$")
+_BOOL_RE = re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$")
+_INT_TAG, _FLOAT_TAG, _BOOL_TAG = ("tag:yaml.org,2002:int", "tag:yaml.org,2002:float",
+                                   "tag:yaml.org,2002:bool")
+_YAML11_ONLY = (_INT_TAG, _FLOAT_TAG, _BOOL_TAG, "tag:yaml.org,2002:timestamp")
+MAX_YAML_NODES = 100_000  # after expanding aliases: a spec is a page of YAML
+
+_LOADER = None
 
 
 def _loader():
+    """SafeLoader with YAML 1.2 core-schema scalars: ``2.01e7`` and ``1e-3`` are floats (YAML 1.1
+    reads them as strings), ``010`` is ten (not octal), ``1:30`` is a string (not 90), ``yes`` and
+    ``no`` are strings (pydantic still reads them as booleans where a boolean is expected),
+    ``2001-12-14`` is a string (not a date)."""
+    global _LOADER
+    if _LOADER is not None:
+        return _LOADER
     import yaml
 
     class SpecLoader(yaml.SafeLoader):
         pass
 
-    SpecLoader.yaml_implicit_resolvers = {k: list(v) for k, v in
-                                          yaml.SafeLoader.yaml_implicit_resolvers.items()}
-    SpecLoader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_RE,
-                                     list("-+0123456789."))
+    SpecLoader.yaml_implicit_resolvers = {
+        k: [(tag, rx) for tag, rx in v if tag not in _YAML11_ONLY]
+        for k, v in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+    SpecLoader.add_implicit_resolver(_BOOL_TAG, _BOOL_RE, list("tTfF"))
+    SpecLoader.add_implicit_resolver(_INT_TAG, _INT_RE, list("-+0123456789"))
+    SpecLoader.add_implicit_resolver(_FLOAT_TAG, _FLOAT_RE, list("-+0123456789."))
+
+    def construct_int(loader, node):
+        v = loader.construct_scalar(node).replace("_", "")
+        if v.startswith(("0o", "0x")):
+            return int(v, 0)
+        return int(v, 10)
+
+    SpecLoader.add_constructor(_INT_TAG, construct_int)
+    _LOADER = SpecLoader
     return SpecLoader
 
 
-def load_yaml(text: str, source: str = "<spec>"):
-    """Parse YAML text; syntax errors name the line and column."""
+@dataclass
+class YamlDocument:
+    """A parsed spec: the data, the line of every key path, duplicate keys found."""
+
+    data: object
+    lines: dict          # key path (tuple of str and int) -> 1-based line
+    duplicates: list     # (key path, line, line of the first occurrence)
+
+
+def _walk(root, source: str) -> tuple[dict, list]:
+    """Lines of every key path and duplicate mapping keys, without recursion; refuses an alias
+    cycle and a document that expands to more than MAX_YAML_NODES nodes."""
+    import yaml
+
+    lines: dict = {(): root.start_mark.line + 1}
+    dups: list = []
+    stack = [(root, (), frozenset())]
+    count = 0
+    while stack:
+        node, path, above = stack.pop()
+        count += 1
+        if count > MAX_YAML_NODES:
+            raise SpecError(f"{source}: the YAML expands to more than {MAX_YAML_NODES} values "
+                            f"(through aliases); a spec is much smaller")
+        if id(node) in above:
+            raise SpecError(f"{source}:{node.start_mark.line + 1}: invalid YAML: an alias refers "
+                            f"to the value that contains it (a recursive structure)")
+        inner = above | {id(node)}
+        if isinstance(node, yaml.MappingNode):
+            seen: dict = {}
+            for k, v in node.value:
+                if k.tag == "tag:yaml.org,2002:merge":
+                    stack.append((v, path, inner))
+                    continue
+                key = k.value if isinstance(k, yaml.ScalarNode) else f"<{k.tag}>"
+                sub = path + (key,)
+                line = k.start_mark.line + 1
+                if key in seen:
+                    dups.append((sub, line, seen[key]))
+                else:
+                    seen[key] = line
+                    lines.setdefault(sub, line)
+                stack.append((v, sub, inner))
+        elif isinstance(node, yaml.SequenceNode):
+            for i, v in enumerate(node.value):
+                sub = path + (i,)
+                lines.setdefault(sub, v.start_mark.line + 1)
+                stack.append((v, sub, inner))
+    return lines, dups
+
+
+def parse_yaml(text: str, source: str = "<spec>") -> YamlDocument:
+    """Parse YAML text; syntax errors name the line and column (SpecError)."""
     import yaml
 
     try:
-        return yaml.load(text, Loader=_loader())  # noqa: S506 (SafeLoader subclass)
+        loader = _loader()(text)
+        try:
+            node = loader.get_single_node()
+            if node is None:
+                return YamlDocument(None, {}, [])
+            lines, dups = _walk(node, source)
+            data = loader.construct_document(node)
+        finally:
+            loader.dispose()
+    except SpecError:
+        raise
     except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark
+        mark = exc.problem_mark or exc.context_mark
         where = f"{source}:{mark.line + 1}:{mark.column + 1}" if mark else source
-        raise SpecError(f"{where}: invalid YAML: {exc.problem}") from None
+        what = exc.problem or exc.context or "syntax error"
+        if what.startswith("but ") and exc.context:
+            what = f"{exc.context}, {what}"
+        raise SpecError(f"{where}: invalid YAML: {what}") from None
     except yaml.YAMLError as exc:
         raise SpecError(f"{source}: invalid YAML: {exc}") from None
+    except RecursionError:
+        raise SpecError(f"{source}: invalid YAML: nested too deeply") from None
+    except ValueError as exc:  # e.g. an int or timestamp scalar that does not convert
+        raise SpecError(f"{source}: invalid YAML: {exc}") from None
+    return YamlDocument(data, lines, dups)
+
+
+def load_yaml(text: str, source: str = "<spec>"):
+    """Parse YAML text into Python data; syntax errors and duplicate keys name the line."""
+    doc = parse_yaml(text, source)
+    if doc.duplicates:
+        raise SpecError("\n".join(f"{source}:{line}: {_fmt_loc(path)}: duplicate key (first at "
+                                   f"line {first})" for path, line, first in doc.duplicates))
+    return doc.data
 
 
 # --- models ----------------------------------------------------------------------------------
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # allow_inf_nan=False: every float of a spec is finite (`.inf` or `.nan` is reported with its
+    # key path, never handed to a stage)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 Bounds = tuple[float, float]
@@ -70,13 +176,14 @@ def _check_bounds(v: dict[str, Bounds]) -> dict[str, Bounds]:
 class HKASettings(_Model):
     """Heuristic Kalman Algorithm settings (paper: N = 50, N_xi = 3, alpha = 0.3)."""
 
-    n_samples: int = Field(50, ge=2, description="N: samples drawn per iteration")
+    n_samples: int = Field(50, ge=2, le=5000, description="N: samples drawn per iteration")
     n_best: int = Field(3, ge=1, description="N_xi: best samples kept as the measurement")
     alpha: float = Field(0.3, gt=0, le=1, description="slowdown coefficient of the variance")
-    max_iter: int = Field(80, ge=1, description="iteration limit")
+    max_iter: int = Field(80, ge=1, le=10000, description="iteration limit")
     tol: float = Field(0.005, gt=0, description="stop when the N_xi best lie within tol "
                                                 "(scaled variables)")
-    seed: Optional[int] = Field(None, description="seed of this stage (default: the spec seed)")
+    seed: Optional[int] = Field(None, ge=0, description="seed of this stage (default: the spec "
+                                                         "seed)")
 
     @model_validator(mode="after")
     def _nbest(self):
@@ -246,7 +353,8 @@ class PerformanceSpec(_Model):
 
 
 class VerifySpec(_Model):
-    n_random: int = Field(20, ge=0, description="random plants of the box besides the vertices")
+    n_random: int = Field(20, ge=0, le=10000, description="random plants of the box besides the "
+                                                          "vertices")
     t_final: float = Field(0.02, gt=0, description="simulated time, seconds")
     dt: float = Field(1e-5, gt=0, description="time step, seconds (delays in whole or "
                                               "fractional steps, both exact in the scheme)")
@@ -261,7 +369,7 @@ class Spec(_Model):
     """A piezoctl design spec. See README 'Spec reference'."""
 
     name: Optional[str] = Field(None, description="name of the design (default: file stem)")
-    seed: int = Field(0, description="seed of every random choice (HKA, random plants)")
+    seed: int = Field(0, ge=0, description="seed of every random choice (HKA, random plants)")
     plant: PlantSpec
     identify: Optional[IdentifySpec] = None
     nominal: NominalSpec
@@ -276,93 +384,26 @@ class Spec(_Model):
 
 
 def _fmt_loc(loc) -> str:
-    out = ""
-    for part in loc:
-        if isinstance(part, int):
-            out += f"[{part}]"
-        else:
-            out += ("." if out else "") + str(part)
-    return out or "(top level)"
+    from piezoctl.validate import key_path
+
+    return key_path(loc) or "(top level)"
 
 
-def format_validation_error(exc: ValidationError, source: str) -> str:
-    lines = []
-    for e in exc.errors():
-        loc = [p for p in e["loc"] if not (isinstance(p, str) and p.startswith("function-"))]
-        msg = e["msg"].removeprefix("Value error, ")
-        if e["type"] == "extra_forbidden":
-            msg = "unknown key"
-        lines.append(f"  {_fmt_loc(loc)}: {msg}")
-    n = len(lines)
-    return f"{source}: {n} problem{'s' if n > 1 else ''} in the spec\n" + "\n".join(lines)
+def parse_spec(text: str, source: str = "<spec>", base_dir: str | Path | None = None) -> Spec:
+    """Validate a spec's text in one pass (:mod:`piezoctl.validate`): YAML syntax, duplicate
+    keys, schema and semantics; raises one SpecError listing every problem with its key path
+    and line. ``base_dir``: where relative paths in the spec start (the spec's folder)."""
+    from piezoctl.validate import validate_text
 
-
-def parse_spec(text: str, source: str = "<spec>") -> Spec:
-    data = load_yaml(text, source)
-    if not isinstance(data, dict):
-        raise SpecError(f"{source}: expected a mapping at the top level")
-    try:
-        spec = Spec.model_validate(data)
-    except ValidationError as exc:
-        raise SpecError(format_validation_error(exc, source)) from None
-    _check_expressions(spec, source)
-    return spec
-
-
-def _check_expressions(spec: Spec, source: str):
-    """Parse every expression now, so a bad one is reported with its key before any work."""
-    from piezoctl.errors import ExpressionError
-    from piezoctl.expr import Expression
-
-    problems = []
-
-    def check(key, text, params=None):
-        if text is None:
-            return
-        try:
-            e = Expression(text)
-        except ExpressionError as exc:
-            problems.append(f"  {key}: {exc}")
-            return
-        if params is not None:
-            extra = [p for p in e.params if p not in params]
-            missing = [p for p in params if p not in e.params]
-            if extra:
-                problems.append(f"  {key}: parameter(s) {', '.join(extra)} have no bounds")
-            if missing:
-                problems.append(f"  {key}: bounds given for {', '.join(missing)}, which the "
-                                f"expression does not use")
-        elif e.params:
-            problems.append(f"  {key}: unexpected parameter(s) {', '.join(e.params)}")
-
-    if spec.plant.parameters is not None:
-        check("plant.family", spec.plant.family, spec.plant.parameters)
-    else:
-        check("plant.family", spec.plant.family)  # parameters come from identification
-        problems[:] = [p for p in problems if "unexpected parameter" not in p]
-    if spec.plant.identified == "identify" and spec.identify is None:
-        problems.append("  plant.identified: `identify` needs an `identify` section")
-    check("nominal.expression", spec.nominal.expression)
-    if spec.shaping:
-        check("shaping.family", spec.shaping.family, spec.shaping.parameters)
-    check("weight.W1", spec.weight.get("W1"))
-    if spec.hinf.compare:
-        check("hinf.compare", spec.hinf.compare)
-    if problems:
-        raise SpecError(f"{source}: {len(problems)} problem(s) in the spec\n" + "\n".join(
-            problems))
+    return validate_text(text, source, base_dir)
 
 
 def load_spec(path: str | Path) -> tuple[Spec, str]:
     """Read and validate a spec file; returns (spec, text). Errors name the file and key."""
-    p = Path(path)
-    if not p.is_file():
-        raise SpecError(f"spec file not found: {path}")
-    try:
-        text = p.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise SpecError(f"{path}: cannot read: {exc}") from None
-    return parse_spec(text, str(path)), text
+    from piezoctl.files import read_text_file
+
+    text = read_text_file(path, "spec file", error=SpecError)
+    return parse_spec(text, str(path), Path(path).parent), text
 
 
 def json_schema() -> dict:

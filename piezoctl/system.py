@@ -11,8 +11,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from piezoctl.errors import ExpressionError, InputError
+from piezoctl.errors import ExpressionError, InputError, show
 from piezoctl.expr import Expression
+
+# The range piezoctl computes in reliably with double precision (checked on every parsed system,
+# see :func:`range_problem`): coefficients with a monic denominator, |num(jw)| and |den(jw)| over
+# the frequency grids (up to 1e5 times the fastest pole or zero, and 100/T with a delay T), and
+# the phase T*w of a delay at the fastest pole or zero.
+COEF_MAX = 1e100
+LOG10_EVAL_MAX = 250.0
+DELAY_PHASE_MAX = 1e4
+GRID_DECADES_ABOVE = 5
 
 
 def _clean(c) -> np.ndarray:
@@ -65,9 +74,13 @@ class DelayTF:
         if r.size != 1:
             raise ExpressionError("expected scalar parameter values", text)
         try:
-            return cls(r.num[0], r.den[0], float(r.delay[0]), name=text).minreal(1e-10)
+            G = cls(r.num[0], r.den[0], float(r.delay[0]), name=text).minreal(1e-10)
         except InputError as exc:
             raise ExpressionError(str(exc), text) from None
+        why = range_problem(G)
+        if why:
+            raise ExpressionError(why, text)
+        return G
 
     @classmethod
     def from_control(cls, sys, delay: float = 0.0) -> "DelayTF":
@@ -241,6 +254,81 @@ def to_expression(G: DelayTF) -> str:
     if G.delay > 0:
         out += f"*exp(-{G.delay:.10g}*s)"
     return out
+
+
+def _log10_peak(c: np.ndarray, w: float) -> float:
+    """log10 of max_k |c_k| w^k: the size of |c(jw)| up to a factor len(c)."""
+    c = np.asarray(c, float)
+    nz = c != 0
+    if not nz.any():
+        return -np.inf
+    k = np.arange(len(c) - 1, -1, -1)
+    return float(np.max(np.log10(np.abs(c[nz])) + k[nz] * np.log10(w)))
+
+
+def range_problem(G: "DelayTF") -> str | None:
+    """Why the numbers of ``G`` lie outside the range piezoctl computes reliably, or None.
+
+    Checked: every coefficient (denominator monic) is at most ``COEF_MAX`` in magnitude; the
+    numerator and denominator stay below 10^``LOG10_EVAL_MAX`` on the frequency grids (which
+    reach ``1e5`` times the fastest pole or zero, and ``100/T`` with a delay T), so that no
+    frequency response overflows; and the delay turns the phase by at most ``DELAY_PHASE_MAX``
+    radians at the fastest pole or zero, which the grids and the exact Nyquist count resolve.
+    """
+    c = max(float(np.max(np.abs(G.num))), float(np.max(np.abs(G.den))))
+    if not np.isfinite(c):
+        return "the coefficients are not finite"
+    if c > COEF_MAX:
+        return (f"a coefficient of size {c:.3g} (with the denominator made monic) is beyond "
+                f"{COEF_MAX:.0e}, the range piezoctl computes reliably in double precision; "
+                f"rescale the units (e.g. time in ms)")
+    with np.errstate(all="ignore"):
+        roots = np.concatenate([G.poles(), G.zeros()])
+    if not np.all(np.isfinite(roots)):
+        return "its poles and zeros cannot be computed in double precision"
+    mags = np.abs(roots)
+    mags = mags[mags > 0]
+    fastest = float(mags.max()) if mags.size else 0.0
+    w_hi = max(fastest, 1.0) * 10.0 ** GRID_DECADES_ABOVE
+    grid_top = max(_log10_peak(G.num, w_hi), _log10_peak(G.den, w_hi))
+    if grid_top > LOG10_EVAL_MAX:
+        return (f"its frequency response overflows double precision on piezoctl's grid (up to "
+                f"{w_hi:.3g} rad/s, 1e{GRID_DECADES_ABOVE} times the fastest pole or zero): "
+                f"the order {G.order} or the pole and zero magnitudes are too large")
+    if G.delay > 0:
+        w_d = 100.0 / G.delay
+        if max(_log10_peak(G.num, w_d), _log10_peak(G.den, w_d)) > LOG10_EVAL_MAX:
+            return (f"the delay {show(G.delay)} s is too short for double precision: the grid "
+                    f"must reach 100/T = {w_d:.3g} rad/s, where the frequency response "
+                    f"overflows; leave the delay out if it is negligible")
+        phase = G.delay * fastest
+        if phase > DELAY_PHASE_MAX:
+            return (f"the delay {show(G.delay)} s turns the phase by {phase:.3g} rad at the "
+                    f"fastest pole or zero ({fastest:.4g} rad/s), beyond {DELAY_PHASE_MAX:.0e} "
+                    f"rad, which piezoctl's frequency grids and Nyquist count resolve")
+    return None
+
+
+def weight_problem(W: "DelayTF", name: str = "the weight") -> str | None:
+    """Why ``W`` (a DelayTF) cannot be a sensitivity weight, or None: it must be nonzero,
+    rational (no delay: only |W| matters) and stable (every pole in the open left half-plane:
+    with an unstable or imaginary-axis pole, W S is unstable unless the loop cancels the pole,
+    and the mixed-sensitivity plant of hinfsyn is not detectable, so the synthesis fails or
+    never finishes; methods notes sections 3 and 7)."""
+    if np.all(W.num == 0):
+        return f"{name} is 0"
+    if W.delay > 0:
+        return (f"{name} has a delay; a weight must be rational (only |W(jw)| matters, and "
+                f"the delay does not change it): leave exp(...) out")
+    poles = W.poles()
+    bad = poles[poles.real >= -1e-12 * np.maximum(1.0, np.abs(poles))]
+    if bad.size:
+        return (f"{name} must be stable (every pole with a negative real part); it has a "
+                f"pole at s = {show(complex(bad[0]))}. With it ||W S||_inf is infinite unless "
+                f"the loop happens to cancel that pole, and the H-infinity synthesis cannot "
+                f"handle it (it fails or never finishes). Move the pole into the left "
+                f"half-plane, e.g. a factor (s + {show(abs(float(bad[0].real)) or 1e-3)})")
+    return None
 
 
 def pade_coefficients(T: float, order: int) -> tuple[np.ndarray, np.ndarray]:
