@@ -79,12 +79,15 @@ def gain_crossovers(R: DelayTF) -> np.ndarray:
     w = seeded_grid(roots, per_decade=80, span=5)
     w = np.unique(np.concatenate([w, np.asarray(cand, float) * (1 - 1e-7),
                                   np.asarray(cand, float) * (1 + 1e-7)]))
-    f = np.log(np.abs(np.polyval(R.num, 1j * w))) - np.log(np.abs(np.polyval(R.den, 1j * w)))
+    with np.errstate(divide="ignore", invalid="ignore"):  # a zero on the axis: -inf, no sign
+        f = np.log(np.abs(np.polyval(R.num, 1j * w))) - np.log(np.abs(np.polyval(R.den,
+                                                                                  1j * w)))
     out = []
 
     def fl(x):
-        return float(np.log(abs(np.polyval(R.num, 1j * x))) - np.log(abs(np.polyval(R.den,
-                                                                                      1j * x))))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return float(np.log(abs(np.polyval(R.num, 1j * x)))
+                         - np.log(abs(np.polyval(R.den, 1j * x))))
 
     for i in np.flatnonzero(np.sign(f[:-1]) * np.sign(f[1:]) < 0):
         out.append(brentq(fl, w[i], w[i + 1], xtol=1e-14 * w[i], rtol=1e-14))
@@ -287,7 +290,12 @@ def weighted_sensitivity_norm(G, K, W, stability: LoopStability | None = None) -
         return np.abs(nW * dG * dK) / np.abs(dW * (dG * dK + nG * nK))
 
     w = _loop_grid(G, K, W)
-    v, wp = refine_max(ws, w, ws(w), n_peaks=6)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        vals = ws(w)
+    if not np.all(np.isfinite(vals)):
+        raise NumericalError("||W S||_inf: |W S(jw)| is not finite on the frequency grid of a "
+                             "stable loop (the frequency responses leave double precision)")
+    v, wp = refine_max(ws, w, vals, n_peaks=6)
     return NormResult(float(v), float(wp), True)
 
 

@@ -14,9 +14,10 @@ Checks before computing
 
 Lock
     ``.piezoctl.lock`` in the folder, held with ``fcntl.flock`` for the whole run: a second run
-    into the same folder stops at once and says which process holds it. The operating system
-    releases the lock when the process ends, however it ends, so a stale lock cannot block a
-    later run (the file itself stays, and holds the last holder's pid for the message).
+    into the same folder stops at once and says which process holds it. The holder removes the
+    file when it is done; if it is killed, the operating system still releases the lock, so a
+    leftover file never blocks a later run. (A run that gets the lock checks that the file it
+    locked is still the one at the path, so removing it on release cannot let two runs in.)
     Platforms without ``fcntl`` run unlocked.
 """
 
@@ -91,6 +92,10 @@ class OutputDir:
     def close(self):
         if self._fh is not None:
             try:
+                os.unlink(self.path / LOCK_NAME)  # while still holding it (see the module doc)
+            except OSError:
+                pass
+            try:
                 import fcntl
 
                 fcntl.flock(self._fh.fileno(), fcntl.LOCK_UN)
@@ -128,6 +133,41 @@ def _make_folder(path: Path, label: str):
 
 def _lock(path: Path, label: str, command: str | None):
     lock = path / LOCK_NAME
+    for _ in range(20):  # retried only when the holder removed the file under us
+        fh = _try_lock(lock, path, label)
+        if fh is not None:
+            break
+    else:  # pragma: no cover - 20 holders in a row removed the file while we waited
+        raise OutputError(f"{label}: {path} is in use by other piezoctl runs")
+    if isinstance(fh, _Unlocked):
+        return fh.fh
+    try:
+        fh.seek(0)
+        fh.truncate()
+        cmd = command or " ".join(["piezoctl", *sys.argv[1:]])
+        fh.write(f"pid {os.getpid()}, `{cmd[:200]}`, since "
+                 f"{time.strftime('%Y-%m-%d %H:%M:%S')}\n")
+        fh.flush()
+    except OSError as exc:
+        fh.close()
+        try:
+            os.unlink(lock)
+        except OSError:
+            pass
+        raise OutputError(f"{label}: cannot write into {path}: {exc.strerror or exc}") from None
+    return fh
+
+
+class _Unlocked:
+    """A lock file on a platform or file system without flock: used, not locked."""
+
+    def __init__(self, fh):
+        self.fh = fh
+
+
+def _try_lock(lock: Path, path: Path, label: str):
+    """The locked file object; None when the file was replaced while we locked it (retry);
+    an _Unlocked without locking support. Raises OutputError when another run holds it."""
     try:
         fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
     except PermissionError:
@@ -138,7 +178,7 @@ def _lock(path: Path, label: str, command: str | None):
     try:
         import fcntl
     except ImportError:  # pragma: no cover - not POSIX: no locking
-        return fh
+        return _Unlocked(fh)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
@@ -149,16 +189,13 @@ def _lock(path: Path, label: str, command: str | None):
         fh.close()
         raise OutputError(f"{label}: {path} is in use by another piezoctl run ({holder}); wait "
                           f"for it to finish, or write elsewhere with --out") from None
-    except OSError:  # e.g. a file system without locks: run unlocked
-        return fh
+    except OSError:  # a file system without locks: run unlocked
+        return _Unlocked(fh)
     try:
-        fh.seek(0)
-        fh.truncate()
-        cmd = command or " ".join(["piezoctl", *sys.argv[1:]])
-        fh.write(f"pid {os.getpid()}, `{cmd[:200]}`, since "
-                 f"{time.strftime('%Y-%m-%d %H:%M:%S')}\n")
-        fh.flush()
-    except OSError as exc:
+        same = os.fstat(fd).st_ino == os.stat(lock).st_ino
+    except FileNotFoundError:
+        same = False
+    if not same:  # the previous holder removed it after we opened it: lock the new one
         fh.close()
-        raise OutputError(f"{label}: cannot write into {path}: {exc.strerror or exc}") from None
+        return None
     return fh

@@ -53,20 +53,16 @@ def dumps(obj, indent: int | None = 2) -> str:
     return json.dumps(jsonable(obj), indent=indent, allow_nan=False)
 
 
-_UMASK: int | None = None
 _ROOT: contextvars.ContextVar[Path | None] = contextvars.ContextVar("piezoctl_output_root",
                                                                    default=None)
 
 
 def file_mode() -> int:
     """Mode of a new file under the process umask (0o666 & ~umask), as ``open`` would give it;
-    ``mkstemp`` alone gives 0o600."""
-    global _UMASK
-    if _UMASK is None:
-        old = os.umask(0o022)
-        os.umask(old)
-        _UMASK = old
-    return 0o666 & ~_UMASK
+    ``mkstemp`` alone gives 0o600. (Reading the umask means setting it: set it back at once.)"""
+    old = os.umask(0o022)
+    os.umask(old)
+    return 0o666 & ~old
 
 
 @contextlib.contextmanager

@@ -407,11 +407,11 @@ STAGE_FUNCS = {"identify": stage_identify, "nugap": stage_nugap, "shape": stage_
 # command exits 1 when it is False. `design` combines them (see combine: the PID's problem (9)
 # and its verification). A new stage with a pass/fail criterion registers one here.
 VERDICTS = {
-    "pid": lambda d: (bool(d["feasible"]), "problem (9) is infeasible for the PID: "
-                      + str(d.get("explanation") or "")),
-    "verify": lambda d: (bool(d["pid"]["meets_spec"]), "the PID's verification over the family "
-                         "does not meet the performance spec: " + ", ".join(
-                             k for k, ok in d["pid"]["passes"].items() if not ok) + " not met"),
+    "pid": lambda d: (bool(d["feasible"]), "problem (9) is infeasible for the PID (the reason "
+                      "is in pid.json: explanation)"),
+    "verify": lambda d: (bool(d["pid"]["meets_spec"]), "the PID's verification over the family: "
+                         + ", ".join(k for k, ok in d["pid"]["passes"].items() if not ok)
+                         + " not met"),
 }
 
 

@@ -43,7 +43,9 @@ def _loader():
         return _LOADER
     import yaml
 
-    class SpecLoader(yaml.SafeLoader):
+    base = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's parser: 10x faster
+
+    class SpecLoader(base):
         pass
 
     SpecLoader.yaml_implicit_resolvers = {

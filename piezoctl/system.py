@@ -59,7 +59,7 @@ class DelayTF:
             raise InputError("improper transfer function (numerator degree > denominator "
                              "degree); piezoctl handles proper systems only")
         if not np.isfinite(self.delay) or self.delay < 0:
-            raise InputError(f"the delay must be a finite number >= 0, got {self.delay}")
+            raise InputError(f"the delay must be a finite number >= 0, got {show(self.delay)}")
         lead = den[0]
         object.__setattr__(self, "num", num / lead)
         object.__setattr__(self, "den", den / lead)
@@ -73,8 +73,13 @@ class DelayTF:
         r = e.evaluate(params or {})
         if r.size != 1:
             raise ExpressionError("expected scalar parameter values", text)
+        num, den, delay = r.num[0], r.den[0], float(r.delay[0])
+        if not np.any(num != 0):
+            # the transfer function 0/(s) or 0*exp(-T s) is 0 (products built inside piezoctl
+            # keep their factors: a loop's cancelled poles matter for internal stability)
+            num, den, delay = np.zeros(1), np.ones(1), 0.0
         try:
-            G = cls(r.num[0], r.den[0], float(r.delay[0]), name=text).minreal(1e-10)
+            G = cls(num, den, delay, name=text).minreal(1e-10)
         except InputError as exc:
             raise ExpressionError(str(exc), text) from None
         why = range_problem(G)
@@ -262,6 +267,8 @@ def _log10_peak(c: np.ndarray, w: float) -> float:
     nz = c != 0
     if not nz.any():
         return -np.inf
+    if not np.isfinite(w):
+        return np.inf
     k = np.arange(len(c) - 1, -1, -1)
     return float(np.max(np.log10(np.abs(c[nz])) + k[nz] * np.log10(w)))
 

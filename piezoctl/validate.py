@@ -184,12 +184,31 @@ def schema_findings(errors: list[dict], data, out: Findings, prefix: tuple = ())
             continue
         for e in errs:
             msg = e["msg"].removeprefix("Value error, ").removeprefix("Assertion failed, ")
+            node = _at(data, path)
+            if e["type"] == "value_error" and isinstance(node, dict):
+                # a validator of a mapping names the entry: "kp: expected ...; tau: ..."
+                for part in msg.split("; "):
+                    m = re.match(r"^([A-Za-z_]\w*): (.*)$", part, re.S)
+                    if m and m.group(1) in node:
+                        out.add(path + (m.group(1),), m.group(2))
+                    else:
+                        out.add(path, part)
+                continue
             if e["type"] in ("greater_than", "greater_than_equal", "less_than",
                              "less_than_equal", "finite_number", "literal_error",
                              "int_from_float", "int_parsing", "float_parsing", "string_type",
                              "bool_parsing", "bool_type", "int_type", "float_type"):
                 msg += f", got {_input_str(e.get('input'))}"
             out.add(path, msg)
+
+
+def _at(data, path: tuple):
+    for part in path:
+        try:
+            data = data[part]
+        except (KeyError, IndexError, TypeError):
+            return None
+    return data
 
 
 # --- the view of a spec the checks read -------------------------------------------------------

@@ -56,9 +56,11 @@ def test_design_writes_every_output_atomically(paper_run):
 def test_stage_by_stage_matches_design(paper_run, tmp_path):
     _, out_design = paper_run
     out = tmp_path / "stages"
-    for stage in ("nugap", "shape", "pid", "hinf", "verify"):
+    # a stage exits 1 when its own result does not meet the spec, as design does: the paper's
+    # problem (9) is infeasible (pid), and so its verification fails (verify)
+    for stage, code in (("nugap", 0), ("shape", 0), ("pid", 1), ("hinf", 0), ("verify", 1)):
         p = run(stage, "specs/paper.yaml", "--out", out, "--json")
-        assert p.returncode == 0, (stage, p.stderr)
+        assert p.returncode == code, (stage, p.stderr)
         json.loads(p.stdout)
     for f in ("shaping.json", "pid.json", "verify.json"):
         a = json.loads((out / f).read_text())
@@ -72,9 +74,9 @@ def test_upstream_missing_or_stale_is_an_input_error(tmp_path):
     assert p.returncode == 2 and "pid.json" in p.stderr and "not found" in p.stderr
     assert run("shape", "specs/paper.yaml", "--out", out).returncode == 0
     p = run("pid", "specs/paper.yaml", "--out", out, "--seed", "7")
-    assert p.returncode == 0  # margin bound given as a number in the spec: shape not needed
+    assert p.returncode == 1  # ran (margin bound given in the spec: shape not needed); infeasible
     p = run("verify", "specs/paper.yaml", "--out", out)
-    assert p.returncode == 2 and "another spec or seed" in p.stderr
+    assert p.returncode == 2 and "made with seed 7, this run uses seed 1" in p.stderr
 
 
 def test_member_spec_meets_its_spec(tmp_path):
@@ -91,7 +93,7 @@ def test_bad_spec_exit_2_one_message(tmp_path):
                                                                 "a1: [50, 65]\n    zz: [1, 2]"))
     p = run("design", bad)
     assert p.returncode == 2 and "Traceback" not in p.stderr
-    assert "plant.family: bounds given for zz" in p.stderr
+    assert "plant.parameters: bounds given for zz" in p.stderr
 
 
 def test_interrupted_design_leaves_no_complete_looking_result(tmp_path, monkeypatch):

@@ -40,11 +40,11 @@ def test_all_errors_at_once_with_key_paths():
     with pytest.raises(SpecError) as ei:
         parse_spec(bad, "bad.yaml")
     msg = str(ei.value)
-    assert msg.startswith("bad.yaml: 3 problems")
-    assert "nominal.foo: unknown key" in msg
-    assert "pid.bounds: kp: expected [low, high]" in msg
-    assert "tau: the lower bound must be > 0" in msg
-    assert "pid.hka: n_best must not exceed n_samples" in msg
+    assert msg.startswith("bad.yaml: 4 problems")  # each with its line and key path
+    assert "bad.yaml:5: nominal.foo: unknown key" in msg
+    assert "bad.yaml:8: pid.bounds.kp: expected [low, high]" in msg
+    assert "bad.yaml:8: pid.bounds.tau: the lower bound must be > 0" in msg
+    assert "bad.yaml:9: pid.hka: n_best must not exceed n_samples" in msg
 
 
 def test_expression_errors_name_the_key():

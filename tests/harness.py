@@ -1,0 +1,67 @@
+"""In-process command-line runs through the real boundary (``piezoctl.cli.run``), and the
+error contract every run must keep (README "Exit codes and errors").
+
+In-process, not a subprocess per run: the generated tests make hundreds of runs. Strict
+warnings are on: an unchecked numpy floating-point warning during a run that reports success
+is an internal error (exit 3), so it cannot hide behind a plausible result.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import os
+from dataclasses import dataclass
+
+
+@dataclass
+class Result:
+    code: int
+    out: str
+    err: str
+
+    def __repr__(self):  # shown by pytest/hypothesis when an assertion fails
+        return f"Result(code={self.code}, out={self.out[-500:]!r}, err={self.err[-2000:]!r})"
+
+
+def invoke(*args) -> Result:
+    from piezoctl.cli import run
+
+    out, err = io.StringIO(), io.StringIO()
+    old = os.environ.get("PIEZOCTL_STRICT_WARNINGS")
+    os.environ["PIEZOCTL_STRICT_WARNINGS"] = "1"
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            code = run([str(a) for a in args])
+    finally:
+        if old is None:
+            os.environ.pop("PIEZOCTL_STRICT_WARNINGS", None)
+        else:
+            os.environ["PIEZOCTL_STRICT_WARNINGS"] = old
+    return Result(code, out.getvalue(), err.getvalue())
+
+
+MAX_LINES = 40
+MAX_CHARS = 8000
+
+
+def assert_contract(r: Result, codes=(0, 1, 2), stdout_on_error: bool = False):
+    """Exit 0, 1 or 2; never a traceback, an internal error, a printed warning or a numpy
+    repr; on exit 2 one message at the end of stderr (``piezoctl: error: ...`` or click's
+    usage message), short, and nothing on stdout."""
+    assert r.code in codes, r
+    for bad in ("Traceback", "internal error", "Warning:", "np.float64", "np.int64",
+                "array("):
+        assert bad not in r.err, (bad, r)
+        assert bad not in r.out, (bad, r)
+    if r.code == 2:
+        # progress logs of stages that ran may come first; the error is one message, last
+        if "piezoctl: error: " in r.err:
+            assert r.err.count("piezoctl: error: ") == 1, r
+            msg = r.err[r.err.index("piezoctl: error: "):]
+        else:
+            assert r.err.startswith("Usage: "), r
+            msg = r.err
+        assert len(msg.splitlines()) <= MAX_LINES and len(msg) <= MAX_CHARS, r
+        if not stdout_on_error:
+            assert r.out == "", r
