@@ -51,11 +51,14 @@ class Box:
     def vertices(self) -> np.ndarray:
         """All 2^n corners, shape (2^n, n) (degenerate directions counted once)."""
         axes = [np.unique([a, b]) for a, b in zip(self.lower, self.upper)]
-        return np.array(list(product(*axes)), dtype=float).reshape(-1, len(self.names))
+        return np.array(list(product(*axes)), dtype=float).reshape(-1, len(self.names)) \
+            if self.names else np.zeros((1, 0))  # an empty box is one point
 
     def grid(self, n: int) -> np.ndarray:
         axes = [np.linspace(a, b, n) if b > a else np.array([a])
                 for a, b in zip(self.lower, self.upper)]
+        if not self.names:
+            return np.zeros((1, 0))
         return np.array(list(product(*axes)), dtype=float).reshape(-1, len(self.names))
 
     def sample(self, n: int, rng) -> np.ndarray:
@@ -105,7 +108,13 @@ class Family:
                              f"({', '.join(self.names)}), got {theta.shape[1]}")
         values = {n: theta[:, i] for i, n in enumerate(self.names)}
         values.update(self.fixed)
-        return self.expression.evaluate(values)
+        r = self.expression.evaluate(values)
+        B = theta.shape[0]
+        if r.size != B:  # no varying parameter: one system, repeated for every row of theta
+            r = RationalBatch(np.broadcast_to(r.num, (B, r.num.shape[1])).copy(),
+                              np.broadcast_to(r.den, (B, r.den.shape[1])).copy(),
+                              np.broadcast_to(r.delay, (B,)).copy())
+        return r
 
     def member(self, theta) -> DelayTF:
         r = self.batch(np.asarray(theta, float)[None, :])

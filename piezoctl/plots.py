@@ -24,12 +24,25 @@ def _plt():
 
 
 def _save(fig, out: Path, stem: str) -> list[Path]:
+    """Each figure through a temporary file and a rename, like every other output; a failed
+    write (disk full) leaves no temporary file and is reported with the file's name."""
+    from piezoctl.errors import OutputError
+
     files = []
     for ext in ("png", "svg"):
         path = out / f"{stem}.{ext}"
         tmp = out / f".{stem}.tmp.{ext}"
-        fig.savefig(tmp, dpi=130, bbox_inches="tight")
-        os.replace(tmp, path)
+        try:
+            fig.savefig(tmp, dpi=130, bbox_inches="tight")
+            os.replace(tmp, path)
+        except BaseException as exc:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+            if isinstance(exc, OSError):
+                raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
+            raise
         files.append(path)
     return files
 

@@ -539,6 +539,9 @@ def _nominal(v: View, out: Findings):
 def _weight(v: View, out: Findings):
     from piezoctl.system import weight_problem
 
+    if "W1" not in v.weight:
+        out.add("weight.W1", "required key missing (the sensitivity weight)")
+        return
     W = v.system("weight.W1", v.weight.get("W1"))
     if W is not None:
         why = weight_problem(W, "W1")

@@ -24,7 +24,7 @@ from hypothesis import strategies as st
 from harness import assert_contract, invoke
 from piezoctl.spec import load_yaml
 
-FUZZ = settings(max_examples=60, deadline=None,
+FUZZ = settings(max_examples=120, deadline=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 WORK = Path(tempfile.mkdtemp(prefix="piezoctl-fuzz-"))
 BASES = {name: load_yaml(Path(f"specs/{name}.yaml").read_text())
@@ -117,6 +117,12 @@ def write(name: str, content: str | bytes) -> Path:
 @example("- 1\n- 2\n")
 @example("plant: !!python/object:os.system {}\n")
 @example("name: ../../x\n" + Path("specs/member.yaml").read_text())
+# found by random runs: an empty weight mapping (KeyError), a family without parameters
+# (a batch of one system for many rows)
+@example("plant: {family: 'k/(s+1)', parameters: {k: [1, 2]}}\nnominal: {member: central}\n"
+         "weight: {}\n")
+@example("plant: {family: '1/(s+1)', parameters: {}}\nnominal: {member: central}\n"
+         "weight: {W1: '(s+1)/(s+2)'}\n")
 def test_spec_mutations_end_cleanly(text):
     spec = write("spec.yaml", text)
     r = invoke("check", spec)
@@ -204,6 +210,8 @@ def _number(v):
 @example("exp(-1e-300*s)/(s+1)", "1/(s+1)")
 @example("exp(-1000*s)/(s+1)", "exp(-0.0002*s)/(s+1)")
 @example("(s+1)^-4", "s")
+@example("0", "((0)/(s))^1")  # found: 0/s read as a pole at 0 (nu-gap 1 instead of 0)
+@example("0", "(0)*exp(-5e-324*s)")  # found: the delay of a zero system stretched the grid
 def test_random_nugap_pairs_end_cleanly(p1, p2):
     import json
 
@@ -219,6 +227,8 @@ def test_random_nugap_pairs_end_cleanly(p1, p2):
 @given(EXPRESSIONS, EXPRESSIONS, st.one_of(st.none(), EXPRESSIONS))
 @example("exp(-0.0002*s)/((0.005/3)*s+1)", "3.82+4905/s", "(s+628)/(s-0.628)")
 @example("1e308*s^10/(s+1)^10", "1", None)
+@example("0", "(0)*exp(-1*s)", None)  # found: log(0) in the gain crossovers of L = 0
+@example("(1)/(s)", "0*1/((s+0))", "1")  # found: K = 0 hid G's integrator (marginal loop)
 def test_random_margins_end_cleanly(g, k, w):
     import json
 

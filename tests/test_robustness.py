@@ -427,6 +427,24 @@ def test_stage_command_factory_adds_a_stage(monkeypatch, tmp_path):
         cli._COMMAND = None
 
 
+def test_family_without_parameters_is_one_system_per_row():
+    from piezoctl.family import Box, Family
+
+    box = Box.from_dict({})
+    assert box.vertices().shape == (1, 0) and box.grid(3).shape == (1, 0)
+    r = Family("410/(s+1)").batch(np.zeros((3, 0)))
+    assert r.num.shape == (3, 1) and np.all(r.num == 410)
+
+
+def test_zero_system_parses_as_zero():
+    from piezoctl.nugap import nugap
+    from piezoctl.system import DelayTF
+
+    Z = DelayTF.parse("0/(s)*exp(-2*s)")
+    assert Z.den.tolist() == [1.0] and Z.delay == 0.0
+    assert nugap("0", "0/s").value == 0.0  # the same system
+
+
 # --- signals and a full disk ----------------------------------------------------------------------
 @pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
 def test_signal_stops_a_design_cleanly(tmp_path, sig, code):
