@@ -391,8 +391,14 @@ def check(spec: Path = SPEC_ARG, json_out: bool = JSON_OPT,
     from piezoctl.files import read_text_file
     from piezoctl.validate import collect
 
-    text = read_text_file(spec, "spec file", error=SpecError)
-    parsed, findings = collect(text, str(spec), spec.parent)
+    try:
+        text = read_text_file(spec, "spec file", error=SpecError)
+        parsed, findings = collect(text, str(spec), spec.parent)
+    except SpecError as exc:  # unreadable, or a YAML syntax error: nothing more can be read
+        if json_out:
+            _emit_json({"spec": str(spec), "valid": False,
+                        "problems": [{"key": "", "line": None, "message": str(exc)}]})
+        raise
     if not findings:
         from piezoctl.errors import InputError
         from piezoctl.problem import build_problem
@@ -454,8 +460,14 @@ def run(argv: list[str] | None = None) -> int:
         try:
             return _click_command().main(args=args, prog_name="piezoctl",
                                          standalone_mode=False)
-        except click_exception as exc:  # usage errors: click's message, exit 2
-            exc.show()
+        except click_exception as exc:  # usage errors: one message like every other, exit 2
+            if type(exc).__name__ == "NoArgsIsHelpError":  # `piezoctl` alone: the help
+                exc.show()
+                return exc.exit_code
+            ctx = getattr(exc, "ctx", None)
+            where = ctx.command_path if ctx is not None else "piezoctl"
+            sys.stderr.write(f"piezoctl: error: {exc.format_message()} (see `{where} "
+                             f"--help`)\n")
             return exc.exit_code
         except typer.Abort:
             raise KeyboardInterrupt from None

@@ -107,6 +107,14 @@ def load_experiment(path: str | Path, *, time_col=None, input_col=0, output_col=
 
     p = Path(path)
     src = str(path)
+    if delimiter not in (None, "auto", "\\t", "tab") and (not isinstance(delimiter, str)
+                                                         or len(delimiter) != 1):
+        raise DataError(f"{src}: the delimiter must be one character (or tab), got "
+                        f"{delimiter!r}")
+    if sample_rate is not None and not (isinstance(sample_rate, (int, float))
+                                        and np.isfinite(sample_rate) and sample_rate > 0):
+        raise DataError(f"{src}: the sample rate must be a finite number > 0 Hz, got "
+                        f"{show(sample_rate)}")
     text = read_text_file(p, "measurement file", error=DataError, max_bytes=DATA_MAX_BYTES)
     delim = delimiter if delimiter not in (None, "auto") else _sniff_delimiter(text, src)
     if delim in ("\\t", "tab"):

@@ -37,7 +37,10 @@ import numpy as np
 from piezoctl.errors import InputError, SpecError, clip, show
 
 MAX_LISTED = 30          # problems listed in one message; the rest are counted
-MAX_VARYING = 12         # parameters of a box (2^12 vertices are simulated by verify)
+MAX_VARYING = 8          # parameters of a box: verify simulates all 2^n vertices, the stages
+                         # search 3^n grids
+MAX_INNER_SET = 10_000   # shaping.inner_grid^n plants inside the min-max
+MAX_HKA_EVALUATIONS = 1_000_000  # n_samples * max_iter of one HKA search
 MAX_SIM_STEPS = 100_000  # verify.t_final / verify.dt (the step is halved up to 6 times more)
 
 
@@ -310,6 +313,7 @@ class View:
         return box.center
 
     def central_plant(self):
+        """The central plant as a DelayTF, or None."""
         fb, c = self.family(), self.central()
         if fb is None or c is None:
             return None
@@ -317,6 +321,24 @@ class View:
             return fb[0].member(c)
         except InputError:
             return None  # reported by the member checks
+
+    def nominal_system(self):
+        """The nominal model G as a DelayTF (its expression, or the family member), or None.
+        For a stage that needs a stable nominal: ``np.all(G.poles().real < 0)``."""
+        n = getattr(self, "nominal", None)
+        if n is None:
+            return None
+        if n.expression is not None:
+            return self.system("nominal.expression", n.expression)
+        fb = self.family()
+        if fb is None:
+            return None
+        if n.member == "central":
+            return self.central_plant()
+        try:
+            return fb[0].member([n.member[k] for k in fb[1].names])
+        except (InputError, KeyError):
+            return None  # reported by the nominal check
 
 
 # --- the registry ----------------------------------------------------------------------------
@@ -582,6 +604,27 @@ def _shaping(v: View, out: Findings):
         out.add("shaping.parameters", f"at most {MAX_VARYING} filter parameters may vary")
         return
     _member_problems(fam, box, "shaping.parameters", out)
+
+
+@check("shaping", "plant")
+def _shaping_inner_set(v: View, out: Findings):
+    fb = v.family()
+    if v.shaping is None or fb is None:
+        return
+    varying = int(np.sum(fb[1].upper > fb[1].lower))
+    n = v.shaping.inner_grid ** varying
+    if n > MAX_INNER_SET:
+        out.add("shaping.inner_grid", f"{v.shaping.inner_grid}^{varying} = {n} plants in the "
+                                      f"inner set of the min-max; at most {MAX_INNER_SET}")
+
+
+@check("pid", "shaping", "worst_case")
+def _hka_budgets(v: View, out: Findings):
+    for key, h in (("pid.hka", v.pid.hka), ("worst_case.hka", v.worst_case.hka),
+                   ("shaping.hka", v.shaping.hka if v.shaping is not None else None)):
+        if h is not None and h.n_samples * h.max_iter > MAX_HKA_EVALUATIONS:
+            out.add(key, f"n_samples * max_iter = {h.n_samples * h.max_iter} evaluations; at "
+                         f"most {MAX_HKA_EVALUATIONS} per search")
 
 
 @check("pid", "nominal", "shaping")

@@ -47,8 +47,8 @@ MAX_CHARS = 8000
 
 def assert_contract(r: Result, codes=(0, 1, 2), stdout_on_error: bool = False):
     """Exit 0, 1 or 2; never a traceback, an internal error, a printed warning or a numpy
-    repr; on exit 2 one message at the end of stderr (``piezoctl: error: ...`` or click's
-    usage message), short, and nothing on stdout."""
+    repr; on exit 2 one message at the end of stderr (``piezoctl: error: ...``, usage errors
+    included), short, and nothing on stdout."""
     assert r.code in codes, r
     for bad in ("Traceback", "internal error", "Warning:", "np.float64", "np.int64",
                 "array("):
@@ -56,12 +56,8 @@ def assert_contract(r: Result, codes=(0, 1, 2), stdout_on_error: bool = False):
         assert bad not in r.out, (bad, r)
     if r.code == 2:
         # progress logs of stages that ran may come first; the error is one message, last
-        if "piezoctl: error: " in r.err:
-            assert r.err.count("piezoctl: error: ") == 1, r
-            msg = r.err[r.err.index("piezoctl: error: "):]
-        else:
-            assert r.err.startswith("Usage: "), r
-            msg = r.err
+        assert r.err.count("piezoctl: error: ") == 1, r
+        msg = r.err[r.err.index("piezoctl: error: "):]
         assert len(msg.splitlines()) <= MAX_LINES and len(msg) <= MAX_CHARS, r
         if not stdout_on_error:
             assert r.out == "", r

@@ -335,3 +335,27 @@ def teardown_module():
 
     shutil.rmtree(WORK, ignore_errors=True)
     os.environ.pop("PIEZOCTL_STRICT_WARNINGS", None)
+
+
+# --- command lines ----------------------------------------------------------------------------
+ARGV_WORDS = ["--json", "--out", "--seed", "-1", "0", "7", "1e3", "--method", "grid", "ncf",
+              "auto", "bogus", "-W", "--traceback", "--help", "--no-data", "--", "",
+              "specs/member.yaml", "specs", "1/(s+1)", "exp(-0.1*s)/(s+2)", "(s+1", "s/(s+1)",
+              "1e400", "/dev/null", "\x00", "\u00b5s"]
+
+
+@FUZZ
+@given(st.sampled_from(["check", "nugap", "margin", "schema", "nonsense", "--traceback"]),
+       st.lists(st.sampled_from(ARGV_WORDS), max_size=6))
+@example("nugap", ["--method", "ncf", "exp(-0.1*s)/(s+2)", "1/(s+1)"])
+@example("--traceback", ["nugap", "(s+1", "1/(s+1)"])
+def test_random_command_lines_end_cleanly(command, words):
+    argv = [command] + words
+    if command == "--traceback" or "--traceback" in words:
+        r = invoke(*argv)  # a traceback is what --traceback is for: only the exit code counts
+        assert r.code in (0, 1, 2), r
+        return
+    if "--out" in words:  # never write a stage's artifacts from here: spec stages are slow
+        argv = [w for w in argv if w != "specs/member.yaml"]
+    r = invoke(*argv)
+    assert_contract(r, codes=(0, 2), stdout_on_error=True)
