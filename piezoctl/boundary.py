@@ -104,14 +104,32 @@ def describe(exc: BaseException) -> tuple[int, str]:
                                  f"{type(exc).__name__}: {clip(str(exc), 300)}")
 
 
+_RECEIVED: list[int] = []  # signals received inside the boundary
+
+
 def _raise_interrupted(signum, frame):
+    _RECEIVED.append(signum)
     raise Interrupted(signum)
+
+
+def check_interrupted():
+    """Raise :class:`Interrupted` if SIGINT or SIGTERM arrived. The handler raises at once,
+    but an exception raised asynchronously can be lost inside C code (seen: a signal during
+    the compilation of an imported module); every atomic write and every HKA iteration calls
+    this, so a lost signal still stops the run before it writes anything more."""
+    if _RECEIVED:
+        raise Interrupted(_RECEIVED[0])
+
+
+def interrupted_signal() -> int | None:
+    return _RECEIVED[0] if _RECEIVED else None
 
 
 @contextmanager
 def signals_as_exceptions():
     """SIGINT and SIGTERM raise :class:`Interrupted` in the main thread, so ``finally`` blocks
     and atomic writes clean up whichever one stops the run."""
+    _RECEIVED.clear()
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -146,8 +164,16 @@ def run(fn, *, show_traceback=lambda: False) -> int:
         except BaseException as exc:  # noqa: BLE001 - this is the boundary
             code, msg = describe(exc)
             if show_traceback() or code == EXIT_INTERNAL_ERROR:
-                _say("".join(tb.format_exception(exc)))
+                try:  # whole, not shortened like a message
+                    sys.stderr.write("".join(tb.format_exception(exc)))
+                except (OSError, ValueError):
+                    pass
             _say(msg)
+    if _RECEIVED and code not in (EXIT_SIGINT, EXIT_SIGTERM) and code < 128:
+        # the signal's exception was lost on the way (see check_interrupted): say so anyway
+        code, msg = describe(Interrupted(_RECEIVED[0]))
+        _say(msg)
+    _RECEIVED.clear()  # a later call in this process starts afresh
     fp = [w for w in caught if issubclass(w.category, RuntimeWarning)]
     if show_traceback():
         for w in caught:

@@ -92,6 +92,9 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     permission) leaves neither the temporary file nor a partial ``path``, and is reported as an
     :class:`~piezoctl.errors.OutputError` naming the file.
     """
+    from piezoctl.boundary import check_interrupted
+
+    check_interrupted()  # nothing new is written once SIGINT/SIGTERM arrived
     path = Path(path)
     _check_confined(path)
     try:

@@ -639,13 +639,17 @@ def _pid_auto_bound(v: View, out: Findings):
 def _pid(v: View, out: Findings):
     p = v.pid
     b = p.bounds
-    for name, on in p.log_scale.items():
+    for name, on in (p.log_scale or {}).items():
         if name not in ("kp", "ki", "kd", "tau"):
             out.add(("pid", "log_scale", name), "unknown gain (expected kp, ki, kd or tau)")
         elif on and name in b and not b[name][0] > 0:
             out.add(("pid", "log_scale", name), f"searched in log scale, so its lower bound "
                                                 f"pid.bounds.{name} must be > 0, got "
                                                 f"{show(b[name][0])}")
+    ws = getattr(p, "ws_bound", None)
+    if isinstance(ws, (int, float)) and not isinstance(ws, bool) and not ws > 0:
+        out.add("pid.ws_bound", f"a bound on ||W1 S||_inf must be > 0, got {show(ws)} (or "
+                                f"`relaxed`, `off`)")
     if p.margin_bound != "auto" and not 0 <= p.margin_bound < 1:
         out.add("pid.margin_bound", f"b(G,K) lies in [0, 1): a bound of "
                                     f"{show(p.margin_bound)} can never hold")

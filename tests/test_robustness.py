@@ -380,13 +380,16 @@ def test_stale_artifact_message_says_which(tmp_path):
 
 
 def test_pid_stage_exits_1_when_infeasible_like_design(tmp_path):
+    """specs/paper-problem9.yaml: problem (9) as printed, infeasible (design exits 1)."""
     spec = bad_spec(tmp_path, ("hka: {n_samples: 50, n_best: 3, alpha: 0.3, max_iter: 100}",
-                               "hka: {n_samples: 20, n_best: 3, alpha: 0.3, max_iter: 3}"))
+                               "hka: {n_samples: 20, n_best: 3, alpha: 0.3, max_iter: 3}"),
+                    base=Path("specs/paper-problem9.yaml").read_text())
     r = invoke("pid", spec, "--out", tmp_path / "o", "--json")
     assert_contract(r, codes=(1,))
     doc = json.loads(r.out)  # the result is still written and printed
     assert doc["feasible"] is False and (tmp_path / "o" / "pid.json").is_file()
-    assert "piezoctl: pid: the result does not meet the spec: problem (9) is infeasible" in r.err
+    assert "piezoctl: pid: the result does not meet the spec: the PID (spectral_abscissa) " \
+           "does not meet its constraints" in r.err
 
 
 def test_stage_verdicts_agree_with_design():
@@ -451,18 +454,24 @@ def test_signal_stops_a_design_cleanly(tmp_path, sig, code):
     out = tmp_path / "o"
     p = subprocess.Popen([sys.executable, "-m", "piezoctl", "design", "specs/paper.yaml",
                           "--out", str(out), "--no-plots"], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True)
+                         stderr=subprocess.PIPE, text=True,
+                         env=dict(os.environ, PYTHONFAULTHANDLER="1"))
     try:
         deadline = time.monotonic() + 120
         while not (out / "nugap.json").exists():  # stop it while the shaping stage runs
             assert p.poll() is None and time.monotonic() < deadline, p.communicate()
             time.sleep(0.05)
         p.send_signal(sig)
-        _, err = p.communicate(timeout=120)
+        try:
+            _, err = p.communicate(timeout=60)
+        except subprocess.TimeoutExpired:  # show where it hangs (faulthandler on SIGABRT)
+            p.send_signal(signal.SIGABRT)
+            _, err = p.communicate(timeout=30)
+            raise AssertionError(f"still running 60 s after {sig.name}:\n{err[-8000:]}")
     finally:
         if p.poll() is None:
             p.kill()
-    assert p.returncode == code, err
+    assert p.returncode == code, (p.returncode, err)
     assert "Traceback" not in err
     assert err.strip().splitlines()[-1].startswith(f"piezoctl: interrupted by {sig.name}")
     assert not (out / "results.json").exists()
@@ -520,3 +529,20 @@ def test_full_disk_on_a_small_tmpfs(small_tmpfs):
     assert_contract(r, codes=(2,))
     assert "No space left on device" in r.err
     assert not out.exists() or not list(out.iterdir())  # no temporary file, no lock left
+
+
+def test_a_lost_interrupt_still_stops_the_next_write(tmp_path, capsys):
+    """The handler's exception can be lost inside C code (seen during an import's
+    compilation); the recorded signal then stops the run at the next atomic write."""
+    from piezoctl import boundary
+    from piezoctl.output import atomic_write_text
+
+    def run():
+        boundary._RECEIVED.append(signal.SIGTERM)  # as if the handler ran, exception lost
+        atomic_write_text(tmp_path / "a.json", "{}")
+        return 0
+
+    assert boundary.run(run) == 143
+    assert not (tmp_path / "a.json").exists()
+    assert "interrupted by SIGTERM" in capsys.readouterr().err
+    atomic_write_text(tmp_path / "b.json", "{}")  # the next run in this process is not affected
