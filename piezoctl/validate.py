@@ -27,6 +27,7 @@ not raise for bad input. Checks of one section may not assume another section's 
 from __future__ import annotations
 
 import difflib
+import functools
 import re
 from dataclasses import dataclass
 from pathlib import Path
@@ -130,6 +131,7 @@ def _input_str(v) -> str:
     return clip(show(v) if not isinstance(v, str) else repr(v), 60)
 
 
+@functools.lru_cache(maxsize=1)
 def _known_keys() -> list[str]:
     from pydantic import BaseModel
 
@@ -366,10 +368,22 @@ def validate_text(text: str, source: str = "<spec>", base_dir: str | Path | None
     return spec
 
 
+_ADAPTERS: dict = {}
+
+
+def _adapter(name: str, annotation):
+    """pydantic TypeAdapter of one top-level field (built once: they are not cheap)."""
+    if name not in _ADAPTERS:
+        from pydantic import TypeAdapter
+
+        _ADAPTERS[name] = TypeAdapter(annotation)
+    return _ADAPTERS[name]
+
+
 def collect(text: str, source: str = "<spec>", base_dir: str | Path | None = None):
     """(Spec or None, Findings): every problem of the spec, nothing raised for a bad spec
     except a YAML syntax error (SpecError), after which nothing else can be read."""
-    from pydantic import TypeAdapter, ValidationError
+    from pydantic import ValidationError
 
     from piezoctl.spec import Spec, parse_yaml
 
@@ -394,12 +408,9 @@ def collect(text: str, source: str = "<spec>", base_dir: str | Path | None = Non
             sections[name] = getattr(spec, name)
         elif name in data:
             try:
-                sections[name] = TypeAdapter(field.annotation,
-                                             config=None).validate_python(data[name])
+                sections[name] = _adapter(name, field.annotation).validate_python(data[name])
             except ValidationError:
                 failed.add(name)  # reported above
-            except Exception:  # noqa: BLE001 - a type TypeAdapter cannot build alone
-                failed.add(name)
         elif field.is_required():
             failed.add(name)
         else:
