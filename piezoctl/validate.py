@@ -729,6 +729,32 @@ def _verify(v: View, out: Findings):
                              f"need dt <= delay)")
 
 
+@check("implementation", "plant")
+def _implementation(v: View, out: Findings):
+    """The implementation section against the family (piezoctl.implement's own checks: the
+    amplifier range must hold the reference in steady state on every plant)."""
+    if getattr(v, "implementation", None) is None:
+        return
+    fb, c = v.family(), v.central()
+    if fb is None or c is None:
+        return
+    from types import SimpleNamespace
+
+    from piezoctl.implement import implementation_checks
+
+    try:
+        msgs = implementation_checks(SimpleNamespace(implementation=v.implementation),
+                                     SimpleNamespace(family=fb[0], box=fb[1], central=c))
+    except InputError as exc:
+        msgs = [str(exc)]
+    for m in msgs:
+        key, sep, text = m.partition(": ")
+        if sep and key.startswith("implementation"):
+            out.add(key, text)
+        else:
+            out.add("implementation", m)
+
+
 @check("identify")
 def _identify_files(v: View, out: Findings):
     if v.identify is None:

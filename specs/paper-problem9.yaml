@@ -58,3 +58,17 @@ verify:
   n_random: 20
   t_final: 0.02
   dt: 2.5e-5
+
+implementation:              # Section 3.3: the controller ran on a DSP board at 20 kHz
+  sample_rate: 20000         # Hz
+  method: matched            # pole-zero matching keeps F's zeros on the plant's resonance
+                             # (tustin moves them by 20 rad/s; zoh and tustin prewarped at
+                             # 39850 rad/s move them by about 1600 and 2400 rad/s)
+  computation_delay: 0       # samples: "the dead-time t0 accounts for the controller sampling
+                             # time" (Section 3.1), so the 0.2 ms already holds the board's
+                             # latency; the ZOH's half period is simulated on top
+  u_limits: [-150, 150]      # V (not in the paper: a usual bimorph amplifier range)
+  anti_windup: clamp
+  precision: float32
+  reference: 20.0            # um: "a step reference of 20 um" (Section 3.3)
+  rates: [5000, 10000, 20000, 40000]   # the rate sweep
