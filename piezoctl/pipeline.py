@@ -47,17 +47,14 @@ class Context:
     _problem: Problem | None = None
     outdir: object = None           # the locked piezoctl.outdir.OutputDir (None: not opened)
     options: dict = None            # extra options of the stage's command
-    _confined: object = None
 
     def __post_init__(self):
         self.extra_files = []
         self.options = {}
 
-    # a run holds its output folder (lock, confinement) from open_context to close
+    # a run holds its output folder's lock from open_context to close (or to the end of the
+    # Context, for code that does not close it)
     def close(self):
-        if self._confined is not None:
-            self._confined.__exit__(None, None, None)
-            self._confined = None
         if self.outdir is not None:
             self.outdir.close()
             self.outdir = None
@@ -103,7 +100,6 @@ def open_context(spec_path, out=None, seed=None, quiet=False) -> Context:
     from rich.console import Console
 
     from piezoctl.outdir import OutputDir, choose
-    from piezoctl.output import confined
 
     spec, text = load_spec(spec_path)
     path = Path(spec_path)
@@ -117,12 +113,6 @@ def open_context(spec_path, out=None, seed=None, quiet=False) -> Context:
     if spec.plant.identified != "identify":
         ctx.problem  # noqa: B018 (the spec's numbers, before anything is written)
     ctx.outdir = OutputDir.open(out_dir, label)
-    try:
-        ctx._confined = confined(out_dir)
-        ctx._confined.__enter__()
-    except BaseException:
-        ctx.close()
-        raise
     return ctx
 
 
@@ -503,10 +493,14 @@ def run_stage(name: str, spec_path, out=None, seed=None, quiet=False, plots=None
 
 
 def _with_progress(ctx: Context, fn):
+    """Run ``fn`` with a progress display, every write confined to the output folder."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
-                  console=ctx.console, transient=True) as prog:
+    from piezoctl.output import confined
+
+    with confined(ctx.out), Progress(TextColumn("{task.description}"), BarColumn(),
+                                     TimeElapsedColumn(), console=ctx.console,
+                                     transient=True) as prog:
         ctx.progress = prog
         try:
             return fn()
@@ -523,7 +517,13 @@ def run_design(spec_path, out=None, seed=None, quiet=False, plots=None) -> tuple
 
 
 def _run_design(ctx: Context) -> tuple[dict, int]:
-    ctx.out.mkdir(parents=True, exist_ok=True)
+    from piezoctl.output import confined
+
+    with confined(ctx.out):  # every file of the run inside the output folder
+        return _run_design_confined(ctx)
+
+
+def _run_design_confined(ctx: Context) -> tuple[dict, int]:
     final = ctx.out / "results.json"
     if final.exists():
         final.unlink()  # an interrupted run must not leave an old, complete-looking result
