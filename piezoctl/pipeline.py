@@ -6,14 +6,16 @@ refuses an artifact made from another spec or seed. ``run_design`` runs every st
 and plots, and writes ``results.json`` last: an interrupted run leaves no ``results.json``.
 
 Before any stage runs, :func:`open_context` validates the whole spec (one pass, every problem
-reported), then opens the output folder (:mod:`piezoctl.outdir`: path policy, created and
-checked writable, locked against a concurrent run) and confines every write to it. A stage's
-own verdict (:data:`VERDICTS`) gives the exit code of its command: 1 when its result does not
-meet the spec.
+reported) and chooses the output folder (:mod:`piezoctl.outdir` path policy); a run
+(:func:`running`, used by run_stage, run_design, run_implement, run_export) then creates it,
+checks it is writable, locks it against a concurrent run and confines every write to it, all
+before the first stage computes. A stage's own verdict (:data:`VERDICTS`) gives the exit code
+of its command: 1 when its result does not meet the spec.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -52,9 +54,9 @@ class Context:
         self.extra_files = []
         self.options = {}
 
-    # a run holds its output folder's lock from open_context to close (or to the end of the
-    # Context, for code that does not close it)
-    def close(self):
+    out_label: str = ""             # how messages name the output folder
+
+    def close(self):  # release the output folder's lock (see running)
         if self.outdir is not None:
             self.outdir.close()
             self.outdir = None
@@ -95,11 +97,11 @@ class Context:
 
 
 def open_context(spec_path, out=None, seed=None, quiet=False) -> Context:
-    """Validate the spec (every problem at once), open and lock the output folder; use as
-    ``with open_context(...) as ctx:`` so the lock is released."""
+    """Validate the spec (every problem at once) and choose the output folder; nothing is
+    created or written (a run does that: :func:`running`)."""
     from rich.console import Console
 
-    from piezoctl.outdir import OutputDir, choose
+    from piezoctl.outdir import choose
 
     spec, text = load_spec(spec_path)
     path = Path(spec_path)
@@ -112,8 +114,24 @@ def open_context(spec_path, out=None, seed=None, quiet=False) -> Context:
     ctx = Context(spec, text, path, out_dir, spec.seed, quiet, console)
     if spec.plant.identified != "identify":
         ctx.problem  # noqa: B018 (the spec's numbers, before anything is written)
-    ctx.outdir = OutputDir.open(out_dir, label)
+    ctx.out_label = label
     return ctx
+
+
+@contextlib.contextmanager
+def running(ctx: Context):
+    """A run of ``ctx``: its output folder created and checked writable (an ``--out`` that is a
+    file, not writable or on a full disk fails here, before any computing), locked against a
+    concurrent run into it, and every write confined to it; the lock is released at the end."""
+    from piezoctl.outdir import OutputDir
+    from piezoctl.output import confined
+
+    ctx.outdir = OutputDir.open(ctx.out, ctx.out_label or f"--out {ctx.out}")
+    try:
+        with confined(ctx.out):
+            yield ctx
+    finally:
+        ctx.close()
 
 
 def write_artifact(ctx: Context, stage: str, doc: dict) -> Path:
@@ -486,21 +504,18 @@ def run_stage(name: str, spec_path, out=None, seed=None, quiet=False, plots=None
     stage as ``ctx.options``)."""
     if name not in STAGE_FUNCS:
         raise InputError(f"unknown stage {name!r} (stages: {', '.join(STAGE_FUNCS)})")
-    with open_context(spec_path, out, seed, quiet) as ctx:
+    ctx = open_context(spec_path, out, seed, quiet)
+    with running(ctx):
         ctx.plots = plots
         ctx.options = dict(options or {})
         return _with_progress(ctx, lambda: STAGE_FUNCS[name](ctx))
 
 
 def _with_progress(ctx: Context, fn):
-    """Run ``fn`` with a progress display, every write confined to the output folder."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from piezoctl.output import confined
-
-    with confined(ctx.out), Progress(TextColumn("{task.description}"), BarColumn(),
-                                     TimeElapsedColumn(), console=ctx.console,
-                                     transient=True) as prog:
+    with Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(),
+                  console=ctx.console, transient=True) as prog:
         ctx.progress = prog
         try:
             return fn()
@@ -511,19 +526,13 @@ def _with_progress(ctx: Context, fn):
 # --- the whole design --------------------------------------------------------------------------
 def run_design(spec_path, out=None, seed=None, quiet=False, plots=None) -> tuple[dict, int]:
     """Run every stage in order; returns (results document, exit code)."""
-    with open_context(spec_path, out, seed, quiet) as ctx:
+    ctx = open_context(spec_path, out, seed, quiet)
+    with running(ctx):
         ctx.plots = plots
         return _run_design(ctx)
 
 
 def _run_design(ctx: Context) -> tuple[dict, int]:
-    from piezoctl.output import confined
-
-    with confined(ctx.out):  # every file of the run inside the output folder
-        return _run_design_confined(ctx)
-
-
-def _run_design_confined(ctx: Context) -> tuple[dict, int]:
     final = ctx.out / "results.json"
     if final.exists():
         final.unlink()  # an interrupted run must not leave an old, complete-looking result
@@ -700,14 +709,16 @@ STAGE_FUNCS.update({"implement": stage_implement, "export": stage_export})
 
 
 def run_implement(spec_path, out=None, seed=None, quiet=False, plots=None, rates=None) -> dict:
-    with open_context(spec_path, out, seed, quiet) as ctx:  # the output folder's lock
+    ctx = open_context(spec_path, out, seed, quiet)
+    with running(ctx):
         ctx.plots = plots
         return _with_progress(ctx, lambda: stage_implement(ctx, rates))
 
 
 def run_export(spec_path, out=None, seed=None, quiet=False, formats=("json", "c", "csv"),
                designs=None) -> dict:
-    with open_context(spec_path, out, seed, quiet) as ctx:
+    ctx = open_context(spec_path, out, seed, quiet)
+    with running(ctx):
         return _with_progress(ctx, lambda: stage_export(ctx, formats, designs))
 
 

@@ -467,8 +467,9 @@ def _members(box, central=None) -> tuple[np.ndarray, list[str]]:
     return np.array(th), labels
 
 
-def _member_problems(fam, box, key: str, out: Findings, central=None, proper=True):
-    """Evaluate the family at its centre and every vertex: finite, proper, within range."""
+def _member_problems(fam, box, key: str, out: Findings, central=None, proper=True) -> bool:
+    """Evaluate the family at its centre and every vertex: finite, proper, within range.
+    Returns whether they all are (problems are added to ``out``)."""
     from piezoctl.system import DelayTF, range_problem
 
     thetas, labels = _members(box, central)
@@ -476,17 +477,18 @@ def _member_problems(fam, box, key: str, out: Findings, central=None, proper=Tru
         r = fam.batch(thetas)
     except InputError as exc:
         out.add(key, str(exc))
-        return
+        return False
     for i, label in enumerate(labels):
         try:
             G = DelayTF(r.num[i], r.den[i], float(r.delay[i]))
         except InputError as exc:
             out.add(key, f"at {label}: {exc}")
-            return
+            return False
         why = range_problem(G)
         if why:
             out.add(key, f"at {label}: {why}")
-            return
+            return False
+    return True
 
 
 @check("plant", "identify")
@@ -537,8 +539,8 @@ def _plant(v: View, out: Findings):
             out.add("plant.central", "outside the parameter box: " + "; ".join(outside))
         if not (missing or outside):
             central = np.array([p.central[n] for n in box.names], float)
-    _member_problems(fam, box, "plant.parameters" if p.parameters is not None else
-                     "plant.identified", out, central)
+    v.plant_in_range = _member_problems(fam, box, "plant.parameters" if p.parameters is not
+                                        None else "plant.identified", out, central)
 
 
 @check("nominal", "plant")
@@ -733,8 +735,8 @@ def _verify(v: View, out: Findings):
 def _implementation(v: View, out: Findings):
     """The implementation section against the family (piezoctl.implement's own checks: the
     amplifier range must hold the reference in steady state on every plant)."""
-    if getattr(v, "implementation", None) is None:
-        return
+    if getattr(v, "implementation", None) is None or not getattr(v, "plant_in_range", True):
+        return  # (a plant out of range is reported once, by the plant check)
     fb, c = v.family(), v.central()
     if fb is None or c is None:
         return
