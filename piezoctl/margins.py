@@ -96,6 +96,29 @@ def gain_crossovers(R: DelayTF) -> np.ndarray:
     return np.unique(np.round(np.asarray(out, float), 12))
 
 
+def _crossover_below_grid(R: DelayTF) -> np.ndarray:
+    """The one gain crossover of an integrating loop below piezoctl's grid: stepped down a
+    decade at a time (at most 700, to the end of double precision) until |R| > 1, then
+    bracketed."""
+    def fl(x):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            return float(np.log(abs(np.polyval(R.num, 1j * x)))
+                         - np.log(abs(np.polyval(R.den, 1j * x))))
+
+    mags = np.abs(np.concatenate([R.poles(), R.zeros()]))
+    mags = mags[mags > 0]
+    b = (float(mags.min()) if mags.size else 1.0) * 1e-5
+    for _ in range(700):
+        a = b / 10.0
+        if a <= 0 or not np.isfinite(fl(a)) and fl(a) < 0:
+            break
+        if fl(a) > 0 and fl(b) <= 0:
+            return np.array([brentq(fl, a, b, xtol=1e-14 * a, rtol=1e-14)])
+        b = a
+    raise NumericalError("loop_stability: the loop gain |L| crosses 1 outside the range of "
+                         "frequencies double precision resolves")
+
+
 def _count_zero(c: np.ndarray) -> int:
     k = 0
     while k < len(c) - 1 and c[len(c) - 1 - k] == 0:
@@ -133,6 +156,15 @@ def loop_stability(G, K) -> LoopStability:
         return LoopStability(False, len(hidden), (), "internal stability: an unstable or "
                              "imaginary-axis pole of one of G, K is cancelled by a zero of the "
                              "other", {"cancelled": [complex(z) for z in hidden]})
+    if not (np.any(G.num != 0) and np.any(K.num != 0)):
+        # no feedback through a zero G or K: the closed-loop poles are those of G and K
+        r = np.roots(np.polymul(G.den, K.den))
+        tol = 1e-12 * np.maximum(1, np.abs(r))
+        n_rhp, n_axis = int(np.sum(r.real > tol)), int(np.sum(np.abs(r.real) <= tol))
+        return LoopStability(n_rhp == 0 and n_axis == 0, n_rhp, (),
+                             "poles of G and K (one of them is 0: no feedback)",
+                             {"closed_loop_poles": r.tolist(), "marginal": n_axis > 0,
+                              "poles_on_imaginary_axis": n_axis})
     L = (G * K).minreal(1e-9)
     if L.delay == 0:
         char = np.polyadd(L.den, L.num)
@@ -157,6 +189,10 @@ def loop_stability(G, K) -> LoopStability:
                              "with infinitely many right-half-plane poles", {"L_inf": linf})
     P = int(np.sum(poles.real > 1e-12 * np.maximum(1, np.abs(poles))))
     cross = gain_crossovers(R)
+    if len(cross) == 0 and l0 > 0:
+        # |L| -> inf as w -> 0 and |L| < 1 on the whole grid: the crossover lies below it,
+        # where |L| ~ c w^-l0 is monotonic (a tiny loop gain with an integrator)
+        cross = _crossover_below_grid(R)
 
     def Lc(w):
         return complex(L.freqresp(np.array([w]))[0])
@@ -167,8 +203,6 @@ def loop_stability(G, K) -> LoopStability:
     marginal = any(abs(1 + Lc(c)) < 1e-9 for c in cross)
     if len(cross) == 0:
         theta = 0.0
-        if l0 > 0:  # cannot happen: |L| goes from inf to < 1
-            raise AssertionError("integrator loop without gain crossover")  # pragma: no cover
     else:
         pts = [0.0] + list(cross)
         total = 0.0

@@ -19,6 +19,7 @@ from piezoctl.expr import Expression
 # the frequency grids (up to 1e5 times the fastest pole or zero, and 100/T with a delay T), and
 # the phase T*w of a delay at the fastest pole or zero.
 COEF_MAX = 1e100
+COEF_MIN = 1e-100  # nonzero coefficients: subnormal ones make even a complex division overflow
 LOG10_EVAL_MAX = 250.0
 DELAY_PHASE_MAX = 1e4
 GRID_DECADES_ABOVE = 5
@@ -276,7 +277,8 @@ def _log10_peak(c: np.ndarray, w: float) -> float:
 def range_problem(G: "DelayTF") -> str | None:
     """Why the numbers of ``G`` lie outside the range piezoctl computes reliably, or None.
 
-    Checked: every coefficient (denominator monic) is at most ``COEF_MAX`` in magnitude; the
+    Checked: every nonzero coefficient (denominator monic) lies within [``COEF_MIN``,
+    ``COEF_MAX``] in magnitude; the
     numerator and denominator stay below 10^``LOG10_EVAL_MAX`` on the frequency grids (which
     reach ``1e5`` times the fastest pole or zero, and ``100/T`` with a delay T), so that no
     frequency response overflows; and the delay turns the phase by at most ``DELAY_PHASE_MAX``
@@ -289,6 +291,12 @@ def range_problem(G: "DelayTF") -> str | None:
         return (f"a coefficient of size {c:.3g} (with the denominator made monic) is beyond "
                 f"{COEF_MAX:.0e}, the range piezoctl computes reliably in double precision; "
                 f"rescale the units (e.g. time in ms)")
+    nz = np.abs(np.concatenate([G.num, G.den]))
+    nz = nz[nz > 0]
+    if nz.size and nz.min() < COEF_MIN:
+        return (f"a coefficient of size {nz.min():.3g} (with the denominator made monic) is "
+                f"below {COEF_MIN:.0e}, the range piezoctl computes reliably in double "
+                f"precision; write it as 0, or rescale the units")
     with np.errstate(all="ignore"):
         roots = np.concatenate([G.poles(), G.zeros()])
     if not np.all(np.isfinite(roots)):

@@ -212,6 +212,7 @@ def _number(v):
 @example("(s+1)^-4", "s")
 @example("0", "((0)/(s))^1")  # found: 0/s read as a pole at 0 (nu-gap 1 instead of 0)
 @example("0", "(0)*exp(-5e-324*s)")  # found: the delay of a zero system stretched the grid
+@example("---255570", "--(5e-324)/(s)")  # found: a subnormal gain overflowed a division
 def test_random_nugap_pairs_end_cleanly(p1, p2):
     import json
 
@@ -229,6 +230,10 @@ def test_random_nugap_pairs_end_cleanly(p1, p2):
 @example("1e308*s^10/(s+1)^10", "1", None)
 @example("0", "(0)*exp(-1*s)", None)  # found: log(0) in the gain crossovers of L = 0
 @example("(1)/(s)", "0*1/((s+0))", "1")  # found: K = 0 hid G's integrator (marginal loop)
+@example("0*1/((s+0))", "1*1/((s+0))*exp(-1*s)", None)  # found: G = 0, K = e^-s/s asserted
+# found: a loop gain of 1e-40 with an integrator crosses 1 at 7e-37 rad/s, below every grid
+@example("4.77089e-41*1/((s-0.0002)*(s+0.0))", "3*1/((s-2.5e-05)*(s-39850))*exp(-2.5e-05*s)",
+         "3*1/((s+1))")
 def test_random_margins_end_cleanly(g, k, w):
     import json
 

@@ -546,3 +546,26 @@ def test_a_lost_interrupt_still_stops_the_next_write(tmp_path, capsys):
     assert not (tmp_path / "a.json").exists()
     assert "interrupted by SIGTERM" in capsys.readouterr().err
     atomic_write_text(tmp_path / "b.json", "{}")  # the next run in this process is not affected
+
+
+def test_loop_with_a_zero_controller_or_plant_has_their_poles():
+    """No feedback through K = 0 (or G = 0): the closed-loop poles are those of G and K, so an
+    integrator or an unstable pole of the other one is in the loop (found by test_fuzz)."""
+    from piezoctl.margins import loop_stability
+
+    assert loop_stability("0", "1/(s+1)").stable
+    assert loop_stability("1/(s-2)", "0").n_rhp == 1
+    st = loop_stability("0", "exp(-s)/s")  # was an AssertionError
+    assert not st.stable and st.detail["marginal"]
+
+
+def test_crossover_below_every_grid_is_found():
+    """Loop gain 1.4e-40 with an integrator: |L| = 1 at 7.2e-37 rad/s. The closed-loop pole
+    near 0 moves to s = 1.4e-40 / (2e-4 * 2.5e-5 * 39850) * ... > 0 (root locus of a tiny gain
+    from the open-loop pole at 0 with a negative static factor), so all four poles are in the
+    right half-plane (it was an AssertionError)."""
+    from piezoctl.margins import loop_stability
+
+    st = loop_stability("4.77089e-41/((s-0.0002)*s)",
+                        "3/((s-2.5e-05)*(s-39850))*exp(-2.5e-05*s)")
+    assert st.n_rhp == 4 and st.crossovers[0] == pytest.approx(7.18e-37, rel=1e-2)
