@@ -560,10 +560,10 @@ def test_loop_with_a_zero_controller_or_plant_has_their_poles():
 
 
 def test_crossover_below_every_grid_is_found():
-    """Loop gain 1.4e-40 with an integrator: |L| = 1 at 7.2e-37 rad/s. The closed-loop pole
-    near 0 moves to s = 1.4e-40 / (2e-4 * 2.5e-5 * 39850) * ... > 0 (root locus of a tiny gain
-    from the open-loop pole at 0 with a negative static factor), so all four poles are in the
-    right half-plane (it was an AssertionError)."""
+    """Loop gain 1.4e-40 with an integrator: |L| = 1 at 7.2e-37 rad/s (it was an
+    AssertionError). Near s = 0 the characteristic polynomial is
+    s (s - 2e-4)(s - 2.5e-5)(s - 39850) + 1.43e-40 ~ -1.99e-4 s + 1.43e-40, so the pole at 0
+    moves to s = 7.2e-37 > 0: all four closed-loop poles are in the right half-plane."""
     from piezoctl.margins import loop_stability
 
     st = loop_stability("4.77089e-41/((s-0.0002)*s)",
