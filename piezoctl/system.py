@@ -316,11 +316,22 @@ def range_problem(G: "DelayTF") -> str | None:
             return (f"the delay {show(G.delay)} s is too short for double precision: the grid "
                     f"must reach 100/T = {w_d:.3g} rad/s, where the frequency response "
                     f"overflows; leave the delay out if it is negligible")
-        phase = G.delay * fastest
-        if phase > DELAY_PHASE_MAX:
-            return (f"the delay {show(G.delay)} s turns the phase by {phase:.3g} rad at the "
-                    f"fastest pole or zero ({fastest:.4g} rad/s), beyond {DELAY_PHASE_MAX:.0e} "
-                    f"rad, which piezoctl's frequency grids and Nyquist count resolve")
+        return delay_phase_problem(G.delay, fastest)
+    return None
+
+
+def delay_phase_problem(delay: float, fastest: float) -> str | None:
+    """Why a delay is too long for the grids and the Nyquist count, or None: the phase it
+    turns at the fastest pole or zero must stay within DELAY_PHASE_MAX (without poles and
+    zeros, at 1 rad/s, where the grids of a system without dynamics lie)."""
+    w = float(fastest) if fastest > 0 else 1.0
+    phase = float(delay) * w
+    if phase > DELAY_PHASE_MAX:
+        where = (f"the fastest pole or zero ({w:.4g} rad/s)" if fastest > 0 else
+                 "1 rad/s (the system has no poles or zeros)")
+        return (f"the delay {show(float(delay))} s turns the phase by {phase:.3g} rad at "
+                f"{where}, beyond {DELAY_PHASE_MAX:.0e} rad, which piezoctl's frequency grids "
+                f"and Nyquist count resolve")
     return None
 
 

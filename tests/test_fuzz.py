@@ -231,6 +231,8 @@ def test_random_nugap_pairs_end_cleanly(p1, p2):
 @example("0", "(0)*exp(-1*s)", None)  # found: log(0) in the gain crossovers of L = 0
 @example("(1)/(s)", "0*1/((s+0))", "1")  # found: K = 0 hid G's integrator (marginal loop)
 @example("0*1/((s+0))", "1*1/((s+0))*exp(-1*s)", None)  # found: G = 0, K = e^-s/s asserted
+@example("2*(s+58110)*(s+519)/((s-2)*(s-0))", "-(5)*exp(-1e308*s)", None)  # found: a gain
+# with a 1e308 s delay and no pole or zero passed the delay check (now judged at 1 rad/s)
 # found: a loop gain of 1e-40 with an integrator crosses 1 at 7e-37 rad/s, below every grid
 @example("4.77089e-41*1/((s-0.0002)*(s+0.0))", "3*1/((s-2.5e-05)*(s-39850))*exp(-2.5e-05*s)",
          "3*1/((s+1))")
