@@ -29,6 +29,39 @@ def read_text_file(path: str | os.PathLike, what: str = "file", *,
     ``max_bytes``; a directory, a missing file or an unreadable one is reported as such.
     """
     src = os.fspath(path)
+    st = check_input_file(path, what, error=error)
+    if stat.S_ISREG(st.st_mode) and st.st_size > max_bytes:
+        raise error(f"{src}: the {what} is {st.st_size} bytes; piezoctl reads at most "
+                    f"{max_bytes} bytes")
+    data = read_head(path, what, max_bytes + 1, error=error, checked=True)
+    if len(data) > max_bytes:
+        raise error(f"{src}: the {what} is larger than {max_bytes} bytes, the most piezoctl "
+                    f"reads")
+    return decode_text(data, src, what, error)
+
+
+def read_head(path: str | os.PathLike, what: str, nbytes: int, *,
+              error: type[InputError] = InputError, checked: bool = False) -> bytes:
+    """The first ``nbytes`` bytes of an input file (all of a shorter one), with the same
+    messages as :func:`read_text_file` (for a reader that parses the rest itself)."""
+    src = os.fspath(path)
+    if not checked:
+        check_input_file(path, what, error=error)
+    try:
+        with open(src, "rb") as fh:
+            return fh.read(nbytes)
+    except PermissionError:
+        raise error(f"{src}: cannot read the {what}: permission denied") from None
+    except IsADirectoryError:  # pragma: no cover - raced with the check
+        raise error(f"{src}: is a directory, expected a {what}") from None
+    except OSError as exc:
+        raise error(f"{src}: cannot read the {what}: {exc.strerror or exc}") from None
+
+
+def check_input_file(path: str | os.PathLike, what: str = "file", *,
+                     error: type[InputError] = InputError) -> os.stat_result:
+    """The stat of an input file that exists and is not a directory; else ``error``."""
+    src = os.fspath(path)
     p = Path(src)
     try:
         st = p.stat()
@@ -43,22 +76,7 @@ def read_text_file(path: str | os.PathLike, what: str = "file", *,
         raise error(f"{src}: cannot read the {what}: {exc.strerror or exc}") from None
     if stat.S_ISDIR(st.st_mode):
         raise error(f"{src}: is a directory, expected a {what}")
-    if stat.S_ISREG(st.st_mode) and st.st_size > max_bytes:
-        raise error(f"{src}: the {what} is {st.st_size} bytes; piezoctl reads at most "
-                    f"{max_bytes} bytes")
-    try:
-        with open(p, "rb") as fh:
-            data = fh.read(max_bytes + 1)
-    except PermissionError:
-        raise error(f"{src}: cannot read the {what}: permission denied") from None
-    except IsADirectoryError:  # pragma: no cover - raced with the stat above
-        raise error(f"{src}: is a directory, expected a {what}") from None
-    except OSError as exc:
-        raise error(f"{src}: cannot read the {what}: {exc.strerror or exc}") from None
-    if len(data) > max_bytes:
-        raise error(f"{src}: the {what} is larger than {max_bytes} bytes, the most piezoctl "
-                    f"reads")
-    return decode_text(data, src, what, error)
+    return st
 
 
 def decode_text(data: bytes, src: str, what: str = "file",

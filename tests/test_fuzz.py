@@ -282,9 +282,11 @@ def corrupted_csv(draw):
     for _ in range(draw(st.integers(0, 3))):
         op = draw(st.sampled_from(["cell", "delete_line", "duplicate_line", "swap_lines",
                                    "drop_cell", "extra_cell", "header"]))
+        if len(rows) < 2:
+            break
         i = draw(st.integers(1, len(rows) - 1))
-        if op == "cell":
-            j = draw(st.integers(0, 2))
+        if op == "cell" and rows[i]:
+            j = draw(st.integers(0, len(rows[i]) - 1))
             rows[i][j] = draw(st.sampled_from(["", "nan", "inf", "-inf", "1e999", "abc", "1,5",
                                                " ", "0x10", "1e-400", "\u20ac", "NaN", "--1",
                                                "1e308", "-1e308"]))
