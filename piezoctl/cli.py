@@ -459,7 +459,7 @@ def check(spec: Path = SPEC_ARG, json_out: bool = JSON_OPT,
             _emit_json({"spec": str(spec), "valid": False,
                         "problems": [{"key": "", "line": None, "message": str(exc)}]})
         raise
-    if not findings:
+    if parsed is not None and not findings:
         from piezoctl.errors import InputError
         from piezoctl.problem import build_problem
 

@@ -2,9 +2,11 @@
 
 One helper for every file piezoctl reads, so each failure names the file and says what was
 wrong in the same words: not found, a directory, not readable, too large, not text.
-Encodings: UTF-8 (with or without a byte-order mark) and UTF-16 with a byte-order mark (what
-spreadsheet programs write for "Unicode text"); anything else is reported with the offset of
-the first byte that is not UTF-8.
+:func:`read_text_file` (specs, artifacts) decodes UTF-8 (with or without a byte-order mark) and
+UTF-16 with a byte-order mark (what spreadsheet programs write for "Unicode text"); anything
+else is reported with the offset of the first byte that is not UTF-8. :func:`read_head` gives a
+reader that parses the file itself (the measurement loader, numpy's C reader: UTF-8 only) the
+same checks and messages.
 """
 
 from __future__ import annotations

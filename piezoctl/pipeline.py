@@ -96,14 +96,16 @@ class Context:
         return int(hka.seed) if hka is not None and hka.seed is not None else self.seed
 
 
-def open_context(spec_path, out=None, seed=None, quiet=False) -> Context:
+def open_context(spec_path, out=None, seed=None, quiet=False, stages=()) -> Context:
     """Validate the spec (every problem at once) and choose the output folder; nothing is
-    created or written (a run does that: :func:`running`)."""
+    created or written (a run does that: :func:`running`). ``stages``: the stages about to run,
+    whose stage-scoped problems count too (None: every stage, as `design`; the default, none:
+    only the problems that stop any run)."""
     from rich.console import Console
 
     from piezoctl.outdir import choose
 
-    spec, text = load_spec(spec_path)
+    spec, text = load_spec(spec_path, stages)
     path = Path(spec_path)
     if seed is not None:
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
@@ -524,7 +526,7 @@ def run_stage(name: str, spec_path, out=None, seed=None, quiet=False, plots=None
     stage as ``ctx.options``)."""
     if name not in STAGE_FUNCS:
         raise InputError(f"unknown stage {name!r} (stages: {', '.join(STAGE_FUNCS)})")
-    ctx = open_context(spec_path, out, seed, quiet)
+    ctx = open_context(spec_path, out, seed, quiet, stages=(name,))
     with running(ctx):
         ctx.plots = plots
         ctx.options = dict(options or {})
@@ -546,7 +548,7 @@ def _with_progress(ctx: Context, fn):
 # --- the whole design --------------------------------------------------------------------------
 def run_design(spec_path, out=None, seed=None, quiet=False, plots=None) -> tuple[dict, int]:
     """Run every stage in order; returns (results document, exit code)."""
-    ctx = open_context(spec_path, out, seed, quiet)
+    ctx = open_context(spec_path, out, seed, quiet, stages=None)  # every stage's problems
     with running(ctx):
         ctx.plots = plots
         return _run_design(ctx)
@@ -729,7 +731,7 @@ STAGE_FUNCS.update({"implement": stage_implement, "export": stage_export})
 
 
 def run_implement(spec_path, out=None, seed=None, quiet=False, plots=None, rates=None) -> dict:
-    ctx = open_context(spec_path, out, seed, quiet)
+    ctx = open_context(spec_path, out, seed, quiet, stages=("implement",))
     with running(ctx):
         ctx.plots = plots
         return _with_progress(ctx, lambda: stage_implement(ctx, rates))
@@ -737,7 +739,7 @@ def run_implement(spec_path, out=None, seed=None, quiet=False, plots=None, rates
 
 def run_export(spec_path, out=None, seed=None, quiet=False, formats=("json", "c", "csv"),
                designs=None) -> dict:
-    ctx = open_context(spec_path, out, seed, quiet)
+    ctx = open_context(spec_path, out, seed, quiet, stages=("export",))
     with running(ctx):
         return _with_progress(ctx, lambda: stage_export(ctx, formats, designs))
 

@@ -534,21 +534,23 @@ def _fmt_loc(loc) -> str:
     return key_path(loc) or "(top level)"
 
 
-def parse_spec(text: str, source: str = "<spec>", base_dir: str | Path | None = None) -> Spec:
+def parse_spec(text: str, source: str = "<spec>", base_dir: str | Path | None = None,
+               stages=None) -> Spec:
     """Validate a spec's text in one pass (:mod:`piezoctl.validate`): YAML syntax, duplicate
     keys, schema and semantics; raises one SpecError listing every problem with its key path
-    and line. ``base_dir``: where relative paths in the spec start (the spec's folder)."""
+    and line. ``base_dir``: where relative paths in the spec start (the spec's folder);
+    ``stages``: the stages about to run (None: all; a problem scoped to other stages passes)."""
     from piezoctl.validate import validate_text
 
-    return validate_text(text, source, base_dir)
+    return validate_text(text, source, base_dir, stages)
 
 
-def load_spec(path: str | Path) -> tuple[Spec, str]:
+def load_spec(path: str | Path, stages=None) -> tuple[Spec, str]:
     """Read and validate a spec file; returns (spec, text). Errors name the file and key."""
     from piezoctl.files import read_text_file
 
     text = read_text_file(path, "spec file", error=SpecError)
-    return parse_spec(text, str(path), Path(path).parent), text
+    return parse_spec(text, str(path), Path(path).parent, stages), text
 
 
 def json_schema() -> dict:

@@ -22,6 +22,8 @@ A check reads the validated sections as attributes of ``v`` (``v.pid``, ``v.plan
 optional section is None), uses the cached helpers of :class:`View` for expressions and the
 family (which report their own parse errors once, under their key), and adds findings; it must
 not raise for bad input. Checks of one section may not assume another section's checks passed.
+A problem that only one stage meets is registered with ``stages=("pid",)``: it stops that
+stage's command and ``design`` (and is listed by ``piezoctl check``), not the other stages.
 """
 
 from __future__ import annotations
@@ -51,9 +53,15 @@ class Finding:
     key: str            # dotted key path, "" for the top level
     message: str
     line: int | None = None
+    stages: tuple | None = None  # the stages it stops (None: every run)
 
     def to_dict(self) -> dict:
-        return {"key": self.key, "line": self.line, "message": self.message}
+        return {"key": self.key, "line": self.line, "message": self.message,
+                "stages": list(self.stages) if self.stages else None}
+
+    def concerns(self, stages) -> bool:
+        """Does this problem stop a run of ``stages`` (None: every stage)?"""
+        return self.stages is None or stages is None or bool(set(self.stages) & set(stages))
 
 
 def key_path(path) -> str:
@@ -81,6 +89,7 @@ class Findings:
         self.source = source
         self.lines = lines or {}
         self.items: list[Finding] = []
+        self.stages = None  # set while a stage-scoped check runs
 
     def line_of(self, path: tuple) -> int | None:
         for n in range(len(path), -1, -1):  # the key itself, else its closest parent
@@ -91,7 +100,7 @@ class Findings:
     def add(self, key, message: str, line: int | None = None):
         path = _split_key(key) if isinstance(key, str) else tuple(key)
         k = key_path(path)
-        f = Finding(k, message, line if line is not None else self.line_of(path))
+        f = Finding(k, message, line if line is not None else self.line_of(path), self.stages)
         if f not in self.items:
             self.items.append(f)
 
@@ -103,6 +112,12 @@ class Findings:
 
     def sorted(self) -> list[Finding]:
         return sorted(self.items, key=lambda f: (f.line is None, f.line or 0))
+
+    def relevant(self, stages=None) -> "Findings":
+        """The problems that stop a run of ``stages`` (None: all of them)."""
+        out = Findings(self.source, self.lines)
+        out.items = [f for f in self.items if f.concerns(stages)]
+        return out
 
     def format(self) -> str:
         n = len(self.items)
@@ -344,26 +359,32 @@ class View:
 
 
 # --- the registry ----------------------------------------------------------------------------
-CHECKS: list[tuple[tuple[str, ...], Callable[[View, Findings], None]]] = []
+CHECKS: list[tuple[tuple[str, ...], tuple | None, Callable[[View, Findings], None]]] = []
 
 
-def check(*sections: str):
+def check(*sections: str, stages: tuple | None = None):
     """Register ``fn(view, findings)``, run when every named top-level section passed the
-    schema (absent optional sections count as passed and read as None)."""
+    schema (absent optional sections count as passed and read as None). ``stages``: the
+    pipeline stages its problems stop (default: every run); e.g. ``stages=("pid",)`` for a
+    problem only the pid stage meets, so that ``piezoctl identify SPEC`` still runs.
+    ``piezoctl check`` and ``design`` report every problem."""
 
     def deco(fn):
-        CHECKS.append((sections, fn))
+        CHECKS.append((sections, tuple(stages) if stages else None, fn))
         return fn
 
     return deco
 
 
 # --- the pass --------------------------------------------------------------------------------
-def validate_text(text: str, source: str = "<spec>", base_dir: str | Path | None = None):
-    """Validate a spec's text; returns the :class:`~piezoctl.spec.Spec`, or raises one
-    :class:`SpecError` that lists every problem (key path and line) at once."""
+def validate_text(text: str, source: str = "<spec>", base_dir: str | Path | None = None,
+                  stages=None):
+    """Validate a spec's text for a run of ``stages`` (None: all); returns the
+    :class:`~piezoctl.spec.Spec`, or raises one :class:`SpecError` that lists every problem
+    (key path and line) at once."""
     spec, findings = collect(text, source, base_dir)
-    if findings:
+    findings = findings.relevant(stages)
+    if findings or spec is None:
         raise SpecError(findings.format())
     return spec
 
@@ -382,7 +403,8 @@ def _adapter(name: str, annotation):
 
 def collect(text: str, source: str = "<spec>", base_dir: str | Path | None = None):
     """(Spec or None, Findings): every problem of the spec, nothing raised for a bad spec
-    except a YAML syntax error (SpecError), after which nothing else can be read."""
+    except a YAML syntax error (SpecError), after which nothing else can be read. The Spec is
+    None when the schema fails; semantic problems leave it (their stages decide)."""
     from pydantic import ValidationError
 
     from piezoctl.spec import Spec, parse_yaml
@@ -416,10 +438,14 @@ def collect(text: str, source: str = "<spec>", base_dir: str | Path | None = Non
         else:
             sections[name] = field.get_default(call_default_factory=True)
     view = View(sections, out, Path(base_dir) if base_dir is not None else None)
-    for needs, fn in CHECKS:
+    for needs, stages, fn in CHECKS:
         if not any(n in failed for n in needs):
-            fn(view, out)
-    return (spec if not out else None), out
+            out.stages = stages
+            try:
+                fn(view, out)
+            finally:
+                out.stages = None
+    return spec, out
 
 
 # --- semantic checks ---------------------------------------------------------------------------
@@ -640,7 +666,7 @@ def _hka_budgets(v: View, out: Findings):
                          f"most {MAX_HKA_EVALUATIONS} per search")
 
 
-@check("pid", "nominal", "shaping")
+@check("pid", "nominal", "shaping", stages=("pid",))
 def _pid_auto_bound(v: View, out: Findings):
     if v.pid.margin_bound == "auto" and v.shaping is None and v.nominal.expression is not None:
         out.add("pid.margin_bound", "`auto` takes the worst-case nu-gap around the nominal, "
@@ -681,7 +707,7 @@ def _hinf(v: View, out: Findings):
         v.system("hinf.compare", v.hinf.compare)
 
 
-@check("hinf", "plant")
+@check("hinf", "plant", stages=("hinf",))
 def _hinf_plant(v: View, out: Findings):
     """The H-infinity design's plant: no pole on the imaginary axis (its weight W1 is checked
     by the weight check)."""
@@ -731,7 +757,7 @@ def _verify(v: View, out: Findings):
                              f"need dt <= delay)")
 
 
-@check("implementation", "plant")
+@check("implementation", "plant", stages=("implement",))
 def _implementation(v: View, out: Findings):
     """The implementation section against the family (piezoctl.implement's own checks: the
     amplifier range must hold the reference in steady state on every plant)."""

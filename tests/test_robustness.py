@@ -209,6 +209,14 @@ def test_auto_margin_bound_without_a_source_found_up_front(tmp_path):
     r = invoke("check", spec)
     assert_contract(r, codes=(2,))
     assert "pid.margin_bound: `auto`" in r.err
+    r = invoke("design", spec, "--out", tmp_path / "o")  # found before nugap runs
+    assert_contract(r, codes=(2,))
+    assert "pid.margin_bound: `auto`" in r.err and not (tmp_path / "o").exists()
+    # a problem scoped to the pid stage does not stop the stages that do not meet it
+    assert_contract(invoke("nugap", spec, "--out", tmp_path / "o"), codes=(0,))
+    r = invoke("pid", spec, "--out", tmp_path / "o")
+    assert_contract(r, codes=(2,))
+    assert "pid.margin_bound: `auto`" in r.err and not (tmp_path / "o" / "pid.json").exists()
 
 
 # --- 4. duplicate keys --------------------------------------------------------------------------
