@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from piezoctl.errors import DataError
+from piezoctl.errors import DataError, show
 
 MIN_SAMPLES = 50
 SNIFF_BYTES = 1 << 16
@@ -148,21 +148,25 @@ class Table:
 def open_table(path: str | Path, *, header: bool | None = None,
                delimiter: str | None = None) -> Table:
     """Sniff the delimiter and the header from the start of the file."""
+    import codecs
+
+    from piezoctl.files import read_head
+
     p = Path(path)
     src = str(path)
-    if not p.is_file():
-        raise DataError(f"{src}: file not found")
+    head = read_head(p, "measurement file", SNIFF_BYTES, error=DataError)
+    if head.startswith((codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE)):
+        raise DataError(f"{src}: the measurement file is UTF-16 text; save it as UTF-8 (or "
+                        f"plain ASCII) text")
     try:
-        with open(p, "rb") as fh:
-            head = fh.read(SNIFF_BYTES)
         text = head.decode("utf-8-sig")
     except UnicodeDecodeError:
         try:
             text = head[:-4].decode("utf-8-sig")  # a multi-byte character cut at the end
         except UnicodeDecodeError as exc:
-            raise DataError(f"{src}: cannot read ({exc})") from None
-    except OSError as exc:
-        raise DataError(f"{src}: cannot read ({exc})") from None
+            raise DataError(f"{src}: the measurement file is not UTF-8 text (byte "
+                            f"0x{head[exc.start:exc.start + 1].hex()} at offset {exc.start}); "
+                            f"save it as UTF-8") from None
     lines = text.splitlines()
     if len(head) == SNIFF_BYTES and lines:
         lines = lines[:-1]  # possibly cut
@@ -240,6 +244,14 @@ def load_experiment(path: str | Path, *, time_col=None, input_col=None, output_c
         rest), the mean of the whole record (a periodic record), nothing, the mean of the first N
         samples, or a given value.
     """
+    if delimiter not in (None, "auto", "\\t", "tab") and (not isinstance(delimiter, str)
+                                                         or len(delimiter) != 1):
+        raise DataError(f"{path}: the delimiter must be one character (or tab), got "
+                        f"{delimiter!r}")
+    if sample_rate is not None and not (isinstance(sample_rate, (int, float))
+                                        and np.isfinite(sample_rate) and sample_rate > 0):
+        raise DataError(f"{path}: the sample rate must be a finite number > 0 Hz, got "
+                        f"{show(sample_rate)}")
     tab = open_table(path, header=header, delimiter=delimiter)
     src, names = tab.src, tab.header
     if time_col is None and sample_rate is None:
@@ -276,7 +288,7 @@ def load_experiment(path: str | Path, *, time_col=None, input_col=None, output_c
         bad = np.flatnonzero(d <= 0)
         if bad.size:
             raise DataError(f"{src}:{tab.line_of_row(int(bad[0]) + 1)}: time does not increase "
-                            f"({t[bad[0] + 1]!r} after {t[bad[0]]!r})")
+                            f"({show(t[bad[0] + 1])} after {show(t[bad[0]])})")
         if n > 2 and np.max(np.abs(d - d.mean())) > 1e-3 * d.mean():
             i = int(np.argmax(np.abs(d - d.mean())))
             raise DataError(f"{src}:{tab.line_of_row(i + 1)}: time step {d[i]:.6g} s differs "

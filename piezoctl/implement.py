@@ -451,6 +451,28 @@ class _SpecView:
         self.implementation = impl
 
 
+def parse_rates(text) -> list[float] | None:
+    """Sampling rates from the command line: '5000,10000,20000' or a range 'START:STOP:N' (N
+    rates, geometric, whole Hz); None for None."""
+    if text is None:
+        return None
+    try:
+        if ":" in text:
+            a, b, n = text.split(":")
+            a, b, n = float(a), float(b), int(n)
+            if not (0 < a < b and n >= 2):
+                raise ValueError
+            return [float(round(x)) for x in np.geomspace(a, b, n)]
+        rates = [float(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise InputError(f"--rates: expected comma-separated rates in Hz (5000,10000,20000) or "
+                         f"a range START:STOP:N with 0 < START < STOP, N >= 2; got {text!r}"
+                         ) from None
+    if not rates or any(not (r > 0 and np.isfinite(r)) for r in rates):
+        raise InputError(f"--rates: every rate must be a finite number > 0 Hz; got {text!r}")
+    return rates
+
+
 def stage_implement(ctx, rates=None) -> dict:
     """Pipeline stage: implementation.json, sampled CSVs and plots; reads pid/shaping/hinf and
     verify artifacts."""

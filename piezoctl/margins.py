@@ -19,10 +19,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import brentq
 
-from piezoctl.errors import UnsupportedError
+from piezoctl.errors import InputError, NumericalError, UnsupportedError, show
 from piezoctl.grids import refine_max, refine_min, seeded_grid
 from piezoctl.roots import batch_roots, mirror
-from piezoctl.system import DelayTF, as_system
+from piezoctl.system import DelayTF, as_system, weight_problem
 
 
 @dataclass(frozen=True)
@@ -79,18 +79,44 @@ def gain_crossovers(R: DelayTF) -> np.ndarray:
     w = seeded_grid(roots, per_decade=80, span=5)
     w = np.unique(np.concatenate([w, np.asarray(cand, float) * (1 - 1e-7),
                                   np.asarray(cand, float) * (1 + 1e-7)]))
-    f = np.log(np.abs(np.polyval(R.num, 1j * w))) - np.log(np.abs(np.polyval(R.den, 1j * w)))
+    with np.errstate(divide="ignore", invalid="ignore"):  # a zero on the axis: -inf, no sign
+        f = np.log(np.abs(np.polyval(R.num, 1j * w))) - np.log(np.abs(np.polyval(R.den,
+                                                                                  1j * w)))
     out = []
 
     def fl(x):
-        return float(np.log(abs(np.polyval(R.num, 1j * x))) - np.log(abs(np.polyval(R.den,
-                                                                                      1j * x))))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return float(np.log(abs(np.polyval(R.num, 1j * x)))
+                         - np.log(abs(np.polyval(R.den, 1j * x))))
 
     for i in np.flatnonzero(np.sign(f[:-1]) * np.sign(f[1:]) < 0):
         out.append(brentq(fl, w[i], w[i + 1], xtol=1e-14 * w[i], rtol=1e-14))
     for i in np.flatnonzero(f == 0):
         out.append(float(w[i]))
     return np.unique(np.round(np.asarray(out, float), 12))
+
+
+def _crossover_below_grid(R: DelayTF) -> np.ndarray:
+    """The one gain crossover of an integrating loop below piezoctl's grid: stepped down a
+    decade at a time (at most 700, to the end of double precision) until |R| > 1, then
+    bracketed."""
+    def fl(x):
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            return float(np.log(abs(np.polyval(R.num, 1j * x)))
+                         - np.log(abs(np.polyval(R.den, 1j * x))))
+
+    mags = np.abs(np.concatenate([R.poles(), R.zeros()]))
+    mags = mags[mags > 0]
+    b = (float(mags.min()) if mags.size else 1.0) * 1e-5
+    for _ in range(700):
+        a = b / 10.0
+        if a <= 0 or not np.isfinite(fl(a)) and fl(a) < 0:
+            break
+        if fl(a) > 0 and fl(b) <= 0:
+            return np.array([brentq(fl, a, b, xtol=1e-14 * a, rtol=1e-14)])
+        b = a
+    raise NumericalError("loop_stability: the loop gain |L| crosses 1 outside the range of "
+                         "frequencies double precision resolves")
 
 
 def _count_zero(c: np.ndarray) -> int:
@@ -130,6 +156,15 @@ def loop_stability(G, K) -> LoopStability:
         return LoopStability(False, len(hidden), (), "internal stability: an unstable or "
                              "imaginary-axis pole of one of G, K is cancelled by a zero of the "
                              "other", {"cancelled": [complex(z) for z in hidden]})
+    if not (np.any(G.num != 0) and np.any(K.num != 0)):
+        # no feedback through a zero G or K: the closed-loop poles are those of G and K
+        r = np.roots(np.polymul(G.den, K.den))
+        tol = 1e-12 * np.maximum(1, np.abs(r))
+        n_rhp, n_axis = int(np.sum(r.real > tol)), int(np.sum(np.abs(r.real) <= tol))
+        return LoopStability(n_rhp == 0 and n_axis == 0, n_rhp, (),
+                             "poles of G and K (one of them is 0: no feedback)",
+                             {"closed_loop_poles": r.tolist(), "marginal": n_axis > 0,
+                              "poles_on_imaginary_axis": n_axis})
     L = (G * K).minreal(1e-9)
     if L.delay == 0:
         char = np.polyadd(L.den, L.num)
@@ -154,6 +189,10 @@ def loop_stability(G, K) -> LoopStability:
                              "with infinitely many right-half-plane poles", {"L_inf": linf})
     P = int(np.sum(poles.real > 1e-12 * np.maximum(1, np.abs(poles))))
     cross = gain_crossovers(R)
+    if len(cross) == 0 and l0 > 0:
+        # |L| -> inf as w -> 0 and |L| < 1 on the whole grid: the crossover lies below it,
+        # where |L| ~ c w^-l0 is monotonic (a tiny loop gain with an integrator)
+        cross = _crossover_below_grid(R)
 
     def Lc(w):
         return complex(L.freqresp(np.array([w]))[0])
@@ -164,11 +203,10 @@ def loop_stability(G, K) -> LoopStability:
     marginal = any(abs(1 + Lc(c)) < 1e-9 for c in cross)
     if len(cross) == 0:
         theta = 0.0
-        if l0 > 0:  # cannot happen: |L| goes from inf to < 1
-            raise AssertionError("integrator loop without gain crossover")  # pragma: no cover
     else:
         pts = [0.0] + list(cross)
         total = 0.0
+        size = 0.0  # magnitude of the summed phases: the rounding error of the count scales with it
         for i in range(len(pts) - 1):
             a, b = pts[i], pts[i + 1]
             mid = np.sqrt(a * b) if a > 0 else b / 2
@@ -177,7 +215,9 @@ def loop_stability(G, K) -> LoopStability:
             Lb = Lc(b)
             if above:
                 ea = 0.0 if La is None else np.angle(1 + 1 / La)
-                total += phi(b) - phi(a if a > 0 else 0.0) + np.angle(1 + 1 / Lb) - ea
+                pb, pa = phi(b), phi(a if a > 0 else 0.0)
+                size += abs(pb) + abs(pa)
+                total += pb - pa + np.angle(1 + 1 / Lb) - ea
             else:
                 ea = 0.0 if La is None else np.angle(1 + La)
                 total += np.angle(1 + Lb) - ea
@@ -185,9 +225,16 @@ def loop_stability(G, K) -> LoopStability:
         arc0 = -l0 * np.pi if l0 > 0 else 0.0
         theta = 2 * total + tail + arc0
     wno = theta / (2 * np.pi)
+    # the count is an integer up to rounding: about 1e-15 relative to the phases summed (a long
+    # delay above crossover turns the phase by w T, which can be large)
+    tol = 1e-6 + 1e-13 * (size if len(cross) else 0.0)
+    if tol > 0.25 or abs(wno - round(wno)) > tol:
+        raise NumericalError(
+            f"loop_stability: the Nyquist count {wno:.6g} is not an integer within rounding "
+            f"({tol:.2g}): the phase the delay {show(L.delay)} s accumulates up to the gain "
+            f"crossover{'s' if len(cross) > 1 else ''} ({show(max(cross))} rad/s) is beyond "
+            f"double precision")
     Z = P - int(round(wno))
-    if abs(wno - round(wno)) > 1e-6:
-        raise AssertionError(f"Nyquist count is not an integer ({wno})")  # pragma: no cover
     stable = (Z == 0) and not marginal
     return LoopStability(stable, Z, tuple(float(c) for c in cross),
                          "exact Nyquist count at the gain crossovers (delay exact)",
@@ -263,6 +310,9 @@ def weighted_sensitivity_norm(G, K, W, stability: LoopStability | None = None) -
 
     ``stability``: the :func:`loop_stability` result of [G, K] when it is already known."""
     G, K, W = as_system(G, "G"), as_system(K, "K"), as_system(W, "W")
+    why = weight_problem(W, "W")
+    if why:
+        raise InputError(why)
     st = loop_stability(G, K) if stability is None else stability
     if not st.stable:
         return NormResult(np.inf, np.nan, False)
@@ -274,7 +324,12 @@ def weighted_sensitivity_norm(G, K, W, stability: LoopStability | None = None) -
         return np.abs(nW * dG * dK) / np.abs(dW * (dG * dK + nG * nK))
 
     w = _loop_grid(G, K, W)
-    v, wp = refine_max(ws, w, ws(w), n_peaks=6)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        vals = ws(w)
+    if not np.all(np.isfinite(vals)):
+        raise NumericalError("||W S||_inf: |W S(jw)| is not finite on the frequency grid of a "
+                             "stable loop (the frequency responses leave double precision)")
+    v, wp = refine_max(ws, w, vals, n_peaks=6)
     return NormResult(float(v), float(wp), True)
 
 

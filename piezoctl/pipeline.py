@@ -4,10 +4,18 @@ Each stage writes ``<stage>.json`` in the output folder (atomically, with the se
 versions and the spec hash); a stage that needs an upstream result reads it from there and
 refuses an artifact made from another spec or seed. ``run_design`` runs every stage, writes CSVs
 and plots, and writes ``results.json`` last: an interrupted run leaves no ``results.json``.
+
+Before any stage runs, :func:`open_context` validates the whole spec (one pass, every problem
+reported) and chooses the output folder (:mod:`piezoctl.outdir` path policy); a run
+(:func:`running`, used by run_stage, run_design, run_implement, run_export) then creates it,
+checks it is writable, locks it against a concurrent run and confines every write to it, all
+before the first stage computes. A stage's own verdict (:data:`VERDICTS`) gives the exit code
+of its command: 1 when its result does not meet the spec.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,9 +47,25 @@ class Context:
     plots: bool | None = None       # None: the spec's output.plots
     extra_files: list = None        # files written by stages besides their artifact
     _problem: Problem | None = None
+    outdir: object = None           # the locked piezoctl.outdir.OutputDir (None: not opened)
+    options: dict = None            # extra options of the stage's command
 
     def __post_init__(self):
         self.extra_files = []
+        self.options = {}
+
+    out_label: str = ""             # how messages name the output folder
+
+    def close(self):  # release the output folder's lock (see running)
+        if self.outdir is not None:
+            self.outdir.close()
+            self.outdir = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
 
     @property
     def do_plots(self) -> bool:
@@ -72,20 +96,44 @@ class Context:
         return int(hka.seed) if hka is not None and hka.seed is not None else self.seed
 
 
-def open_context(spec_path, out=None, seed=None, quiet=False) -> Context:
+def open_context(spec_path, out=None, seed=None, quiet=False, stages=()) -> Context:
+    """Validate the spec (every problem at once) and choose the output folder; nothing is
+    created or written (a run does that: :func:`running`). ``stages``: the stages about to run,
+    whose stage-scoped problems count too (None: every stage, as `design`; the default, none:
+    only the problems that stop any run)."""
     from rich.console import Console
 
-    spec, text = load_spec(spec_path)
+    from piezoctl.outdir import choose
+
+    spec, text = load_spec(spec_path, stages)
     path = Path(spec_path)
     if seed is not None:
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise InputError(f"--seed: expected an integer >= 0, got {seed!r}")
         spec = spec.model_copy(update={"seed": int(seed)})
-    name = spec.name or path.stem
-    out_dir = Path(out) if out is not None else Path(spec.output.dir or Path("results") / name)
+    out_dir, label = choose(out, spec, path)
     console = Console(stderr=True, highlight=False, quiet=False)
     ctx = Context(spec, text, path, out_dir, spec.seed, quiet, console)
     if spec.plant.identified != "identify":
-        ctx.problem  # noqa: B018 (validate the spec's numbers before any stage runs)
+        ctx.problem  # noqa: B018 (the spec's numbers, before anything is written)
+    ctx.out_label = label
     return ctx
+
+
+@contextlib.contextmanager
+def running(ctx: Context):
+    """A run of ``ctx``: its output folder created and checked writable (an ``--out`` that is a
+    file, not writable or on a full disk fails here, before any computing), locked against a
+    concurrent run into it, and every write confined to it; the lock is released at the end."""
+    from piezoctl.outdir import OutputDir
+    from piezoctl.output import confined
+
+    ctx.outdir = OutputDir.open(ctx.out, ctx.out_label or f"--out {ctx.out}")
+    try:
+        with confined(ctx.out):
+            yield ctx
+    finally:
+        ctx.close()
 
 
 def write_artifact(ctx: Context, stage: str, doc: dict) -> Path:
@@ -94,18 +142,25 @@ def write_artifact(ctx: Context, stage: str, doc: dict) -> Path:
 
 
 def read_artifact(ctx: Context, stage: str) -> dict:
+    from piezoctl.files import ARTIFACT_MAX_BYTES, read_text_file
+
     p = ctx.out / ARTIFACT[stage]
-    if not p.is_file():
+    if not p.exists():
         raise InputError(f"{p} not found: run `piezoctl {stage} {ctx.path} --out {ctx.out}` "
                          f"first (or `piezoctl design`)")
+    text = read_text_file(p, f"{stage} artifact", max_bytes=ARTIFACT_MAX_BYTES)
     try:
-        doc = json.loads(p.read_text())
+        doc = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise InputError(f"{p}: not valid JSON ({exc})") from None
-    prov = doc.get("provenance", {})
-    if prov.get("spec_hash") != text_hash(ctx.text) or prov.get("seed") != ctx.seed:
-        raise InputError(f"{p} was made from another spec or seed: rerun `piezoctl {stage}` "
-                         f"(or `piezoctl design`)")
+        raise InputError(f"{p}: not valid JSON ({exc}): rerun `piezoctl {stage}`") from None
+    prov = doc.get("provenance", {}) if isinstance(doc, dict) else {}
+    if prov.get("spec_hash") != text_hash(ctx.text):
+        raise InputError(f"{p} was made from another spec (or an earlier version of "
+                         f"{ctx.path}): rerun `piezoctl {stage}` (or `piezoctl design`)")
+    if prov.get("seed") != ctx.seed:
+        raise InputError(f"{p} was made with seed {prov.get('seed')}, this run uses seed "
+                         f"{ctx.seed}: rerun `piezoctl {stage}` with the same seed (or "
+                         f"`piezoctl design`)")
     return doc
 
 
@@ -447,10 +502,35 @@ STAGE_FUNCS = {"identify": stage_identify, "nugap": stage_nugap, "shape": stage_
                "hinf": stage_hinf, "verify": stage_verify}
 
 
-def run_stage(name: str, spec_path, out=None, seed=None, quiet=False, plots=None) -> dict:
-    ctx = open_context(spec_path, out, seed, quiet)
-    ctx.plots = plots
-    return _with_progress(ctx, lambda: STAGE_FUNCS[name](ctx))
+# A stage's own verdict: (meets the spec, why not), from its artifact document; the stage's
+# command exits 1 when it is False. `design` combines them (see combine: the PID's problem (9)
+# and its verification). A new stage with a pass/fail criterion registers one here.
+VERDICTS = {
+    "pid": lambda d: (bool(d["feasible"]), f"the PID ({d.get('objective', 'problem (9)')}) "
+                      f"does not meet its constraints (pid.json: explanation)"),
+    "verify": lambda d: (bool(d["pid"]["meets_spec"]), "the PID's verification over the family: "
+                         + ", ".join(k for k, ok in d["pid"]["passes"].items() if not ok)
+                         + " not met"),
+}
+
+
+def stage_verdict(name: str, doc: dict) -> tuple[bool, str]:
+    """(meets the spec, reason) of stage ``name``'s result; stages without a criterion pass."""
+    v = VERDICTS.get(name)
+    return (True, "") if v is None else v(doc)
+
+
+def run_stage(name: str, spec_path, out=None, seed=None, quiet=False, plots=None,
+              options: dict | None = None) -> dict:
+    """Run stage ``name`` alone; ``options``: the stage command's extra options (read by the
+    stage as ``ctx.options``)."""
+    if name not in STAGE_FUNCS:
+        raise InputError(f"unknown stage {name!r} (stages: {', '.join(STAGE_FUNCS)})")
+    ctx = open_context(spec_path, out, seed, quiet, stages=(name,))
+    with running(ctx):
+        ctx.plots = plots
+        ctx.options = dict(options or {})
+        return _with_progress(ctx, lambda: STAGE_FUNCS[name](ctx))
 
 
 def _with_progress(ctx: Context, fn):
@@ -468,9 +548,13 @@ def _with_progress(ctx: Context, fn):
 # --- the whole design --------------------------------------------------------------------------
 def run_design(spec_path, out=None, seed=None, quiet=False, plots=None) -> tuple[dict, int]:
     """Run every stage in order; returns (results document, exit code)."""
-    ctx = open_context(spec_path, out, seed, quiet)
-    ctx.plots = plots
-    ctx.out.mkdir(parents=True, exist_ok=True)
+    ctx = open_context(spec_path, out, seed, quiet, stages=None)  # every stage's problems
+    with running(ctx):
+        ctx.plots = plots
+        return _run_design(ctx)
+
+
+def _run_design(ctx: Context) -> tuple[dict, int]:
     final = ctx.out / "results.json"
     if final.exists():
         final.unlink()  # an interrupted run must not leave an old, complete-looking result
@@ -649,16 +733,26 @@ ARTIFACT.update({"implement": "implementation.json", "export": "export.json"})
 
 
 def stage_implement(ctx: Context, rates=None) -> dict:
-    """Sampled-data verification of the designs at the board's rate (piezoctl.implement)."""
-    from piezoctl.implement import stage_implement as run
+    """Sampled-data verification of the designs at the board's rate (piezoctl.implement);
+    ``rates`` (or the command's ``--rates``) override the spec's sweep."""
+    from piezoctl.implement import parse_rates, stage_implement as run
 
+    if rates is None:
+        rates = parse_rates((ctx.options or {}).get("rates"))
     return run(ctx, rates)
 
 
-def stage_export(ctx: Context, formats=("json", "c", "csv"), designs=None) -> dict:
-    """Coefficients, C99 header and reference vectors (piezoctl.export)."""
-    from piezoctl.export import stage_export as run
+def stage_export(ctx: Context, formats=None, designs=None) -> dict:
+    """Coefficients, C99 header and reference vectors (piezoctl.export); ``formats`` and
+    ``designs`` (or the command's ``--format`` and ``--design``) choose what is written."""
+    from piezoctl.export import FORMATS, stage_export as run
 
+    opts = ctx.options or {}
+    if formats is None:
+        fmt = opts.get("fmt")
+        formats = [f.strip() for f in fmt.split(",") if f.strip()] if fmt else FORMATS
+    if designs is None:
+        designs = list(opts.get("design") or []) or None
     return run(ctx, formats, designs)
 
 
@@ -666,15 +760,25 @@ STAGE_FUNCS.update({"implement": stage_implement, "export": stage_export})
 
 
 def run_implement(spec_path, out=None, seed=None, quiet=False, plots=None, rates=None) -> dict:
-    ctx = open_context(spec_path, out, seed, quiet)
-    ctx.plots = plots
-    return _with_progress(ctx, lambda: stage_implement(ctx, rates))
+    return _run_with(spec_path, out, seed, quiet, plots,
+                     lambda ctx: stage_implement(ctx, rates), "implement")
 
 
 def run_export(spec_path, out=None, seed=None, quiet=False, formats=("json", "c", "csv"),
                designs=None) -> dict:
-    ctx = open_context(spec_path, out, seed, quiet)
-    return _with_progress(ctx, lambda: stage_export(ctx, formats, designs))
+    return _run_with(spec_path, out, seed, quiet, None,
+                     lambda ctx: stage_export(ctx, list(formats), designs), "export")
+
+
+def _run_with(spec_path, out, seed, quiet, plots, fn, name: str) -> dict:
+    ctx = open_context(spec_path, out, seed, quiet, stages=(name,))
+    with running(ctx):
+        ctx.plots = plots
+        return _with_progress(ctx, lambda: fn(ctx))
+
+
+VERDICTS["implement"] = lambda d: (bool(d["meets_spec"]), "the primary design's sampled loop "
+                                   "does not meet the spec")
 
 
 # --- closed loop on the nonlinear actuator (issue 10) ------------------------------------------
@@ -683,9 +787,15 @@ ARTIFACT.update({"simulate": "simulation.json"})
 
 def stage_simulate(ctx: Context, scenarios=None, in_design: bool = False) -> dict:
     """The designs on the nonlinear actuator: step, operating points, hysteresis, creep
-    (piezoctl.scenarios)."""
-    from piezoctl.scenarios import stage_simulate as run
+    (piezoctl.scenarios); ``scenarios`` (or the command's ``--scenario``) choose which."""
+    from piezoctl.scenarios import SCENARIOS, stage_simulate as run
 
+    if scenarios is None:
+        scenarios = list((ctx.options or {}).get("scenario") or []) or None
+    bad = [x for x in scenarios or [] if x not in SCENARIOS]
+    if bad:
+        raise InputError(f"--scenario: unknown {', '.join(map(repr, bad))}; expected one of "
+                         f"{', '.join(SCENARIOS)}")
     return run(ctx, scenarios, in_design)
 
 
@@ -694,6 +804,9 @@ STAGE_FUNCS.update({"simulate": stage_simulate})
 
 def run_simulate(spec_path, out=None, seed=None, quiet=False, plots=None,
                  scenarios=None) -> dict:
-    ctx = open_context(spec_path, out, seed, quiet)
-    ctx.plots = plots
-    return _with_progress(ctx, lambda: stage_simulate(ctx, scenarios))
+    return _run_with(spec_path, out, seed, quiet, plots,
+                     lambda ctx: stage_simulate(ctx, scenarios), "simulate")
+
+
+VERDICTS["simulate"] = lambda d: (bool(d["primary_meets_spec"]), "the primary design does not "
+                                  "meet the spec on the nonlinear actuator")

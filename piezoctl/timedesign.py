@@ -44,6 +44,7 @@ FIGURE = {"worst_settling": "settling_time", "worst_iae": "iae", "worst_itae": "
 # the smooth objective HKA searches before the compass polish of a piecewise-constant one
 SMOOTH = {"worst_settling": "worst_itae"}
 UNSETTLED = 10.0  # cost of a response that never settles, in windows (finite: no inf in HKA)
+MARGIN_ROOM = 1e-3  # the search asks b >= bound (1 + this): room for the grid's overestimate
 
 
 @dataclass(frozen=True)
@@ -166,7 +167,8 @@ class TimeCost:
             else np.zeros(len(X))])
         figs = np.where(ok, figs, 0.0)      # the figures of an unstable loop mean nothing
         g = np.column_stack([
-            self.bound - nom["b"], g_stab, figs,
+            # b on the grid is an upper bound of the refined infimum (to ~1e-5): aim 1e-3 above
+            self.bound * (1 + MARGIN_ROOM) - nom["b"], g_stab, figs,
             (nom["ws"] / self.ws_bound - 1.0) if self.ws_bound is not None
             else np.zeros(len(X))])
         g = np.where(np.isfinite(g), g, 1e3)

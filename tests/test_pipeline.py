@@ -85,7 +85,7 @@ def test_stage_by_stage_matches_design(paper_run, tmp_path):
     out = tmp_path / "stages"
     for stage in ("nugap", "shape", "pid", "hinf", "verify"):
         p = run(stage, "specs/paper.yaml", "--out", out, "--json")
-        assert p.returncode == 0, (stage, p.stderr)
+        assert p.returncode == 0, (stage, p.stderr)  # the quick start meets its spec
         json.loads(p.stdout)
     for f in ("shaping.json", "pid.json", "verify.json"):
         a = json.loads((out / f).read_text())
@@ -100,9 +100,9 @@ def test_upstream_missing_or_stale_is_an_input_error(tmp_path):
     assert p.returncode == 2 and "pid.json" in p.stderr and "not found" in p.stderr
     assert run("shape", spec, "--out", out).returncode == 0
     p = run("pid", spec, "--out", out, "--seed", "7")
-    assert p.returncode in (0, 1) and "Traceback" not in p.stderr
+    assert p.returncode == 1 and "Traceback" not in p.stderr  # ran; problem (9) infeasible
     p = run("verify", spec, "--out", out)
-    assert p.returncode == 2 and "another spec or seed" in p.stderr
+    assert p.returncode == 2 and "made with seed 7, this run uses seed 1" in p.stderr
 
 
 def test_problem9_spec_is_infeasible_and_says_why(tmp_path):
@@ -128,7 +128,7 @@ def test_bad_spec_exit_2_one_message(tmp_path):
                                                                 "a1: [50, 65]\n    zz: [1, 2]"))
     p = run("design", bad)
     assert p.returncode == 2 and "Traceback" not in p.stderr
-    assert "plant.family: bounds given for zz" in p.stderr
+    assert "plant.parameters: bounds given for zz" in p.stderr
 
 
 def test_interrupted_design_leaves_no_complete_looking_result(tmp_path, monkeypatch):
