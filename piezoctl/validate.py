@@ -783,6 +783,41 @@ def _implementation(v: View, out: Findings):
             out.add("implementation", m)
 
 
+@check("pid")
+def _pid_objective(v: View, out: Findings):
+    """The time-domain objectives' keys against problem (9)'s and the domain's structure."""
+    p = v.pid
+    if p.objective == "spectral_abscissa" and p.ws_bound != 1.0:
+        out.add("pid.ws_bound", "problem (9) (objective spectral_abscissa) keeps ||W1 S||_inf "
+                                "<= 1 as printed; ws_bound applies to the time-domain "
+                                "objectives (worst_settling, worst_iae, worst_itae)")
+    b = p.bounds
+    if p.objective != "spectral_abscissa" and "kd" in b and b["kd"][0] > 0 and \
+            not b["kd"][1] > b["kd"][0]:
+        out.add("pid.bounds.kd", "a fixed kd > 0 leaves neither a PI (kd = 0) nor a PID "
+                                 "search (kd varying) for the time-domain design")
+
+
+@check("simulate", "pid", "hinf", "implementation", stages=("simulate",))
+def _simulate(v: View, out: Findings):
+    """The simulate section against the designs and the board (piezoctl.scenarios)."""
+    if getattr(v, "simulate", None) is None:
+        return
+    from types import SimpleNamespace
+
+    from piezoctl.scenarios import simulate_section_problems
+
+    spec = SimpleNamespace(**{k: getattr(v, k, None) for k in
+                              ("simulate", "pid", "hinf", "implementation", "shaping",
+                               "performance", "plant")})
+    try:
+        problems = simulate_section_problems(spec)
+    except InputError as exc:
+        problems = [("simulate", str(exc))]
+    for key, msg in problems:
+        out.add(key, msg)
+
+
 @check("identify")
 def _identify_files(v: View, out: Findings):
     if v.identify is None:

@@ -1,6 +1,8 @@
 """Spec loading: YAML 1.1 float trap, unknown keys, all errors at once with key paths."""
 
 import json
+import re
+from pathlib import Path
 import subprocess
 import sys
 
@@ -81,3 +83,20 @@ def test_schema_command_prints_json_schema():
     assert p.returncode == 0
     schema = json.loads(p.stdout)
     assert "plant" in schema["properties"] and schema["additionalProperties"] is False
+
+
+@pytest.mark.parametrize("edit, key", [
+    (("  objective: worst_settling", "  objective: spectral_abscissa"), "pid.ws_bound"),
+    (("    kd: [0, 10]", "    kd: [1, 1]"), "pid.bounds.kd"),
+    (("  design_scenarios: [step, operating_points]",
+      "  design_scenarios: [step, operating_points]\n  controllers: [nope]"),
+     "simulate.controllers[0]"),
+])
+def test_time_domain_and_simulate_keys_are_checked_with_their_key(tmp_path, edit, key):
+    """Keys of the later sections (issues 10, 11) go through the one validation pass."""
+    text = Path("specs/paper.yaml").read_text()
+    assert edit[0] in text
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(text.replace(edit[0], edit[1]))
+    with pytest.raises(SpecError, match=re.escape(key)):
+        load_spec(bad)
