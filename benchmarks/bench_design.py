@@ -19,9 +19,9 @@ import time
 import numpy as np
 from scipy.optimize import differential_evolution
 
-from piezoctl import pipeline
-from piezoctl.nugap import chordal
-from piezoctl.worstcase import worst_case_nugap
+from piezoctl.io import pipeline
+from piezoctl.lti.nugap import chordal
+from piezoctl.lti.worstcase import worst_case_nugap
 
 
 def stage_times(spec: str) -> dict:

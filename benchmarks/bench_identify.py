@@ -34,8 +34,8 @@ from scipy.linalg import expm
 from scipy.optimize import least_squares
 from scipy.signal import lfilter
 
-from piezoctl.data import load_experiment
-from piezoctl.identify import fit_experiment
+from piezoctl.io.data import load_experiment
+from piezoctl.stages.identify import fit_experiment
 
 ROOT = Path(__file__).resolve().parents[1]
 DATA = ROOT / "specs" / "data" / "step_0V_up.csv"

@@ -16,10 +16,10 @@ import time
 import control
 import numpy as np
 
-from piezoctl.family import Box, Family
-from piezoctl.batch import nugap_batch
-from piezoctl.nugap import chordal, nugap
-from piezoctl.worstcase import family_grid
+from piezoctl.lti.family import Box, Family
+from piezoctl.lti.batch import nugap_batch
+from piezoctl.lti.nugap import chordal, nugap
+from piezoctl.lti.worstcase import family_grid
 
 FAMILY = "k*(s+39850)/(s^2+a1*s+a0)*exp(-0.0002*s)"
 BOX = Box(("k", "a0", "a1"), np.array([370, 2.01e7, 50.0]), np.array([450, 2.15e7, 65.0]))

@@ -24,11 +24,11 @@ import control
 import numpy as np
 from scipy.signal import zpk2tf
 
-from piezoctl.discretize import implement_controller
-from piezoctl.family import Box, Family
-from piezoctl.pid import pid_tf
-from piezoctl.sampled import sample_plants, simulate_sampled
-from piezoctl.system import DelayTF
+from piezoctl.lti.discretize import implement_controller
+from piezoctl.lti.family import Box, Family
+from piezoctl.stages.pid import pid_tf
+from piezoctl.lti.sampled import sample_plants, simulate_sampled
+from piezoctl.lti.system import DelayTF
 
 FAMILY = Family("k*(s+39850)/(s^2+a1*s+a0)*exp(-0.0002*s)", names=("k", "a0", "a1"))
 BOX = Box(("k", "a0", "a1"), np.array([370, 2.01e7, 50.0]), np.array([450, 2.15e7, 65.0]))

@@ -27,11 +27,11 @@ import time
 import numpy as np
 from scipy.signal import cont2discrete, tf2ss
 
-from piezoctl.actuator import ActuatorModel, bouc_wen_step, make_runs, simulate_held
-from piezoctl.bimorph import PAPER_POINTS
-from piezoctl.discretize import ControllerRunner, implement_controller
-from piezoctl.pid import pid_tf
-from piezoctl.system import DelayTF
+from piezoctl.stages.actuator import ActuatorModel, bouc_wen_step, make_runs, simulate_held
+from piezoctl.stages.bimorph import PAPER_POINTS
+from piezoctl.lti.discretize import ControllerRunner, implement_controller
+from piezoctl.stages.pid import pid_tf
+from piezoctl.lti.system import DelayTF
 
 H, T_FINAL = 5e-5, 0.1
 F = DelayTF.parse("(s^2+64.8*s+2.026e7)/(444.67*(s+39850)*((0.005/3)*s+1))")

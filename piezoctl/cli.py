@@ -1,6 +1,6 @@
 """Command line: parses, calls the library, prints. Heavy imports happen inside the commands.
 
-Exit codes and errors: see :mod:`piezoctl.boundary` (0 success; 1 the run completed but its
+Exit codes and errors: see :mod:`piezoctl.io.boundary` (0 success; 1 the run completed but its
 result does not meet the spec; 2 usage or input error, one message; 3 a bug; 130/143
 interrupted). :func:`run` is the one boundary every command runs inside. With ``--json``
 stdout holds only the JSON document; tables, progress and logs go to stderr.
@@ -45,7 +45,7 @@ def guarded(fn):
 
 
 def _emit_json(doc) -> None:
-    from piezoctl.output import dumps
+    from piezoctl.io.output import dumps
 
     sys.stdout.write(dumps(doc) + "\n")
     sys.stdout.flush()
@@ -94,7 +94,7 @@ def nugap(args: List[str] = typer.Argument(..., metavar="P1 P2 | SPEC",
         return
     if len(args) != 2:
         raise InputError("nugap takes two expressions (P1 P2) or one spec file")
-    from piezoctl.nugap import nugap as _nugap
+    from piezoctl.lti.nugap import nugap as _nugap
 
     P1 = _parse_arg("P1", args[0])
     P2 = _parse_arg("P2", args[1])
@@ -114,7 +114,7 @@ def nugap(args: List[str] = typer.Argument(..., metavar="P1 P2 | SPEC",
 
 def _parse_arg(name: str, text: str):
     from piezoctl.errors import ExpressionError, InputError
-    from piezoctl.system import DelayTF
+    from piezoctl.lti.system import DelayTF
 
     try:
         return DelayTF.parse(text)
@@ -131,14 +131,14 @@ def margin(G: str = typer.Argument(..., help="Plant expression."),
                                                 help="Also report ||W S||_inf for this W.")):
     """Generalized stability margin b(G, K) with exact closed-loop stability (delay exact)."""
     from piezoctl.errors import InputError
-    from piezoctl.margins import stability_margin, weighted_sensitivity_norm
+    from piezoctl.lti.margins import stability_margin, weighted_sensitivity_norm
 
     Gs, Ks = _parse_arg("G", G), _parse_arg("K", K)
     r = stability_margin(Gs, Ks)
     doc = r.to_dict()
     doc.update({"G": str(Gs), "K": str(Ks)})
     if weight is not None:
-        from piezoctl.system import weight_problem
+        from piezoctl.lti.system import weight_problem
 
         Ws = _parse_arg("W", weight)
         why = weight_problem(Ws, "W")
@@ -170,8 +170,8 @@ SPEC_ARG = typer.Argument(..., help="Design spec (YAML).")
 def _run_stage(name: str, spec: Path, out, seed, json_out: bool, plots=None, options=None,
                table=None):
     """Run one pipeline stage; exit 1 when its own result does not meet the spec."""
-    from piezoctl import pipeline
-    from piezoctl.boundary import EXIT_SPEC_NOT_MET
+    from piezoctl.io import pipeline
+    from piezoctl.io.boundary import EXIT_SPEC_NOT_MET
 
     doc = pipeline.run_stage(name, spec, out=out, seed=seed, quiet=json_out, plots=plots,
                              options=options)
@@ -243,7 +243,7 @@ def design(spec: Path = typer.Argument(..., help="Design spec (YAML)."),
            json_out: bool = JSON_OPT,
            no_plots: bool = typer.Option(False, "--no-plots", help="Skip the figures.")):
     """Run every stage (nugap, shape, pid, hinf, verify); exit 1 if the spec is not met."""
-    from piezoctl import pipeline
+    from piezoctl.io import pipeline
 
     res, code = pipeline.run_design(spec, out=out, seed=seed, quiet=json_out,
                                     plots=False if no_plots else None)
@@ -372,11 +372,11 @@ def identify(args: Optional[List[str]] = typer.Argument(
         raise InputError(f"--intersample: expected zoh or foh, got {intersample!r}")
     if initial not in ("auto", "rest", "estimate"):
         raise InputError(f"--initial: expected auto, rest or estimate, got {initial!r}")
-    from piezoctl import pipeline
-    from piezoctl.data import load_experiment
-    from piezoctl.frf import load_frf
-    from piezoctl.identify import Structure, identify as _identify
-    from piezoctl.output import atomic_write_json, package_versions
+    from piezoctl.io import pipeline
+    from piezoctl.io.data import load_experiment
+    from piezoctl.stages.frf import load_frf
+    from piezoctl.stages.identify import Structure, identify as _identify
+    from piezoctl.io.output import atomic_write_json, package_versions
 
     def col(c):
         return int(c) if c is not None and c.lstrip("-").isdigit() else c
@@ -396,7 +396,7 @@ def identify(args: Optional[List[str]] = typer.Argument(
             fixed[k.strip()] = float(v)
         except ValueError:
             raise InputError(f"--fix {k}: {v!r} is not a number") from None
-    from piezoctl.outdir import OutputDir
+    from piezoctl.io.outdir import OutputDir
 
     out_dir = out or Path("results") / "identify"
     _out_lock = OutputDir.open(out_dir, f"--out {out_dir}")  # noqa: F841 (checked, locked first)
@@ -449,7 +449,7 @@ def schema():
     """Print the JSON Schema of the design spec (for editor validation)."""
     import json
 
-    from piezoctl.spec import json_schema
+    from piezoctl.io.spec import json_schema
 
     sys.stdout.write(json.dumps(json_schema(), indent=2) + "\n")
 
@@ -464,8 +464,8 @@ def check(spec: Path = SPEC_ARG, json_out: bool = JSON_OPT,
     Exit 0 when it is valid; exit 2 with every problem listed (key path and line).
     """
     from piezoctl.errors import SpecError
-    from piezoctl.files import read_text_file
-    from piezoctl.validate import collect
+    from piezoctl.io.files import read_text_file
+    from piezoctl.io.validate import collect
 
     try:
         text = read_text_file(spec, "spec file", error=SpecError)
@@ -477,7 +477,7 @@ def check(spec: Path = SPEC_ARG, json_out: bool = JSON_OPT,
         raise
     if parsed is not None and not findings:
         from piezoctl.errors import InputError
-        from piezoctl.problem import build_problem
+        from piezoctl.io.problem import build_problem
 
         try:
             if parsed.plant.identified != "identify":
@@ -499,8 +499,8 @@ def check(spec: Path = SPEC_ARG, json_out: bool = JSON_OPT,
 def _check_experiments(spec, spec_path: Path):
     """Read every experiment of the `identify` section as the identify stage will (the same
     arguments as pipeline.stage_identify)."""
-    from piezoctl.data import load_experiment
-    from piezoctl.frf import load_frf
+    from piezoctl.io.data import load_experiment
+    from piezoctl.stages.frf import load_frf
 
     for e in spec.identify.experiments:
         f = Path(e.file)
@@ -529,8 +529,8 @@ def _click_command():
 
 def run(argv: list[str] | None = None) -> int:
     """Run the command line with ``argv`` (default ``sys.argv[1:]``) inside the boundary
-    (:mod:`piezoctl.boundary`) and return the exit code; never raises, never exits."""
-    from piezoctl import boundary
+    (:mod:`piezoctl.io.boundary`) and return the exit code; never raises, never exits."""
+    from piezoctl.io import boundary
 
     _STATE["traceback"] = False
     args = list(sys.argv[1:] if argv is None else argv)

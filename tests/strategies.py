@@ -3,7 +3,7 @@
 import numpy as np
 from hypothesis import strategies as st
 
-from piezoctl.system import DelayTF
+from piezoctl.lti.system import DelayTF
 
 
 @st.composite

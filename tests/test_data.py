@@ -6,7 +6,7 @@ import sys
 import numpy as np
 import pytest
 
-from piezoctl.data import load_experiment
+from piezoctl.io.data import load_experiment
 from piezoctl.errors import DataError
 
 GOOD = "time,u,y\n" + "".join(f"{i * 1e-3},{1.0 if i > 10 else 0.0},{0.5 * i}\n"

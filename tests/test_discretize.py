@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from scipy.signal import sosfilt
 
-from piezoctl.discretize import (ControllerRunner, discretize_block, implement_controller,
+from piezoctl.lti.discretize import (ControllerRunner, discretize_block, implement_controller,
                                  section_radii)
 from piezoctl.errors import InputError
-from piezoctl.pid import pid_tf
-from piezoctl.system import DelayTF
+from piezoctl.stages.pid import pid_tf
+from piezoctl.lti.system import DelayTF
 
 H = 1 / 20000
 # the paper's printed filter (eq. 12 with kappa, alpha0, alpha1 of Section 3.1) and PI (eq. 14)

@@ -1,6 +1,6 @@
 """The exported C99 header compiled with the system C compiler reproduces the Python reference.
 
-The generated step() performs the operations of piezoctl.discretize.controller_step in the same
+The generated step() performs the operations of piezoctl.lti.discretize.controller_step in the same
 order, so with IEEE arithmetic and no floating-point contraction (-ffp-contract=off) the outputs
 are expected bit for bit; the asserted tolerance (1e-6 of the output range for float32, 1e-13 for
 float64) leaves room for a compiler that contracts a*b + c into an FMA. Skipped, and said so,
@@ -15,10 +15,10 @@ import subprocess
 import numpy as np
 import pytest
 
-from piezoctl.discretize import implement_controller
-from piezoctl.export import c_identifier, write_export
-from piezoctl.pid import pid_tf
-from piezoctl.system import DelayTF
+from piezoctl.lti.discretize import implement_controller
+from piezoctl.stages.export import c_identifier, write_export
+from piezoctl.stages.pid import pid_tf
+from piezoctl.lti.system import DelayTF
 
 CC = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
 H = 1 / 20000

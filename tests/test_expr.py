@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from piezoctl.errors import ExpressionError
-from piezoctl.expr import Expression
-from piezoctl.system import DelayTF, to_expression
+from piezoctl.lti.expr import Expression
+from piezoctl.lti.system import DelayTF, to_expression
 
 
 @pytest.mark.parametrize("text, num, den, delay", [

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from piezoctl.errors import InputError
-from piezoctl.hka import hka
+from piezoctl.stages.hka import hka
 
 
 def sphere(X):

@@ -8,11 +8,11 @@ import scipy.linalg
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from piezoctl.linalg import expm_batch
-from piezoctl.loopsim import scaled_companion, simulate_loops
-from piezoctl.modes import loop_modes
-from piezoctl.pid import _pid_polys
-from piezoctl.stepfigures import refined_peaks, settling_times, step_figures
+from piezoctl.lti.linalg import expm_batch
+from piezoctl.lti.loopsim import scaled_companion, simulate_loops
+from piezoctl.lti.modes import loop_modes
+from piezoctl.stages.pid import _pid_polys
+from piezoctl.lti.stepfigures import refined_peaks, settling_times, step_figures
 
 T = 2e-4
 PI = (np.array([[3.82, 4905.0]]), np.array([[1.0, 0.0]]))

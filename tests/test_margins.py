@@ -4,10 +4,10 @@ import control
 import numpy as np
 import pytest
 
-from piezoctl.margins import (gain_crossovers, loop_stability, sensitivity_weight_infeasibility,
+from piezoctl.lti.margins import (gain_crossovers, loop_stability, sensitivity_weight_infeasibility,
                               spectral_abscissa_pade, stability_margin,
                               weighted_sensitivity_norm)
-from piezoctl.system import DelayTF
+from piezoctl.lti.system import DelayTF
 
 G_NOM = DelayTF.parse("exp(-0.0002*s)/((0.005/3)*s+1)")  # eq. (11)
 

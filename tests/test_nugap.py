@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 
-from piezoctl.family import Box, Family
-from piezoctl.batch import nugap_batch
-from piezoctl.nugap import chordal, nugap
-from piezoctl.worstcase import family_grid, worst_case_nugap
-from piezoctl.system import DelayTF
+from piezoctl.lti.family import Box, Family
+from piezoctl.lti.batch import nugap_batch
+from piezoctl.lti.nugap import chordal, nugap
+from piezoctl.lti.worstcase import family_grid, worst_case_nugap
+from piezoctl.lti.system import DelayTF
 
 from strategies import systems
 

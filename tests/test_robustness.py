@@ -50,7 +50,7 @@ def test_negative_seed(tmp_path):
     assert_contract(r, codes=(2,))
     assert "--seed" in r.err
     from piezoctl.errors import InputError
-    from piezoctl.hka import hka
+    from piezoctl.stages.hka import hka
 
     with pytest.raises(InputError, match="seed must be an integer >= 0"):
         hka(lambda X: X[:, 0], [(0, 1)], seed=-1)
@@ -78,8 +78,8 @@ def test_nyquist_count_of_a_long_delay_is_counted_not_asserted():
     AssertionError). Checked against an independent count: the argument principle on a dense
     linear frequency sweep of 1 + L(jw) (steps of 0.01/T rad/s, far finer than the delay's
     phase turns), Z = P - wno with P = 0 here."""
-    from piezoctl.margins import loop_stability
-    from piezoctl.system import DelayTF
+    from piezoctl.lti.margins import loop_stability
+    from piezoctl.lti.system import DelayTF
 
     T = 0.2
     G = DelayTF([410.0, 410.0 * 39850], [1.0, 57.5, 2.08e7], T)
@@ -147,8 +147,8 @@ def test_unstable_weight_rejected_up_front(tmp_path):
 
 def test_hinf_library_rejects_what_slicot_cannot_solve():
     from piezoctl.errors import InputError
-    from piezoctl.hinf import design_hinf
-    from piezoctl.system import DelayTF
+    from piezoctl.stages.hinf import design_hinf
+    from piezoctl.lti.system import DelayTF
 
     G = DelayTF.parse("410*(s+39850)/(s^2+57.5*s+2.08e7)*exp(-0.0002*s)")
     for W in ("(s+628)/(s-0.628)", "(s+628)/s"):
@@ -160,7 +160,7 @@ def test_hinf_library_rejects_what_slicot_cannot_solve():
 
 def test_weighted_sensitivity_of_unstable_weight_is_not_a_number():
     from piezoctl.errors import InputError
-    from piezoctl.margins import weighted_sensitivity_norm
+    from piezoctl.lti.margins import weighted_sensitivity_norm
 
     with pytest.raises(InputError, match="W must be stable"):
         weighted_sensitivity_norm("1/(s+1)", "1", "(s+1)/(s-1)")
@@ -252,7 +252,7 @@ def test_spec_cannot_choose_a_folder_outside(tmp_path, monkeypatch, edit, key):
 
 def test_writes_are_confined_to_the_output_folder(tmp_path):
     from piezoctl.errors import OutputError
-    from piezoctl.output import atomic_write_text, confined
+    from piezoctl.io.output import atomic_write_text, confined
 
     with confined(tmp_path / "out"):
         atomic_write_text(tmp_path / "out" / "a.json", "{}")
@@ -285,7 +285,7 @@ def test_nugap_of_overflowing_system_is_not_a_nan_success():
 
 
 def test_boundary_records_warnings_and_checks_them_in_strict_mode(monkeypatch, capsys):
-    from piezoctl import boundary
+    from piezoctl.io import boundary
 
     def warns():
         np.log(np.zeros(1))  # divide-by-zero RuntimeWarning
@@ -308,7 +308,7 @@ def test_boundary_records_warnings_and_checks_them_in_strict_mode(monkeypatch, c
     (lambda: KeyError("bug"), 3, "internal error (a bug in piezoctl"),
 ])
 def test_boundary_classifies(capsys, exc, code, fragment):
-    from piezoctl import boundary
+    from piezoctl.io import boundary
 
     def fail():
         raise exc()
@@ -358,7 +358,7 @@ def test_artifacts_get_the_umask_mode(tmp_path):
 
 
 def test_concurrent_run_into_one_folder_is_refused_honestly(tmp_path):
-    from piezoctl.outdir import LOCK_NAME, OutputDir
+    from piezoctl.io.outdir import LOCK_NAME, OutputDir
 
     out = tmp_path / "o"
     with OutputDir.open(out, command="piezoctl design other.yaml"):
@@ -373,7 +373,7 @@ def test_concurrent_run_into_one_folder_is_refused_honestly(tmp_path):
 
 
 def test_stale_artifact_message_says_which(tmp_path):
-    from piezoctl import pipeline
+    from piezoctl.io import pipeline
 
     out = tmp_path / "o"
     spec = bad_spec(tmp_path, ("max_iter: 100}", "max_iter: 2}"), base=MEMBER, name="m.yaml")
@@ -401,7 +401,7 @@ def test_pid_stage_exits_1_when_infeasible_like_design(tmp_path):
 
 
 def test_stage_verdicts_agree_with_design():
-    from piezoctl.pipeline import stage_verdict
+    from piezoctl.io.pipeline import stage_verdict
 
     assert stage_verdict("pid", {"feasible": False})[0] is False
     assert stage_verdict("verify", {"pid": {"meets_spec": False, "passes": {
@@ -414,7 +414,8 @@ def test_stage_command_factory_adds_a_stage(monkeypatch, tmp_path):
     """A new stage is its function plus one stage_command call (options reach ctx.options)."""
     import typer
 
-    from piezoctl import cli, pipeline
+    from piezoctl import cli
+    from piezoctl.io import pipeline
 
     seen = {}
 
@@ -439,7 +440,7 @@ def test_stage_command_factory_adds_a_stage(monkeypatch, tmp_path):
 
 
 def test_family_without_parameters_is_one_system_per_row():
-    from piezoctl.family import Box, Family
+    from piezoctl.lti.family import Box, Family
 
     box = Box.from_dict({})
     assert box.vertices().shape == (1, 0) and box.grid(3).shape == (1, 0)
@@ -448,8 +449,8 @@ def test_family_without_parameters_is_one_system_per_row():
 
 
 def test_zero_system_parses_as_zero():
-    from piezoctl.nugap import nugap
-    from piezoctl.system import DelayTF
+    from piezoctl.lti.nugap import nugap
+    from piezoctl.lti.system import DelayTF
 
     Z = DelayTF.parse("0/(s)*exp(-2*s)")
     assert Z.den.tolist() == [1.0] and Z.delay == 0.0
@@ -542,8 +543,8 @@ def test_full_disk_on_a_small_tmpfs(small_tmpfs):
 def test_a_lost_interrupt_still_stops_the_next_write(tmp_path, capsys):
     """The handler's exception can be lost inside C code (seen during an import's
     compilation); the recorded signal then stops the run at the next atomic write."""
-    from piezoctl import boundary
-    from piezoctl.output import atomic_write_text
+    from piezoctl.io import boundary
+    from piezoctl.io.output import atomic_write_text
 
     def run():
         boundary._RECEIVED.append(signal.SIGTERM)  # as if the handler ran, exception lost
@@ -559,7 +560,7 @@ def test_a_lost_interrupt_still_stops_the_next_write(tmp_path, capsys):
 def test_loop_with_a_zero_controller_or_plant_has_their_poles():
     """No feedback through K = 0 (or G = 0): the closed-loop poles are those of G and K, so an
     integrator or an unstable pole of the other one is in the loop (found by test_fuzz)."""
-    from piezoctl.margins import loop_stability
+    from piezoctl.lti.margins import loop_stability
 
     assert loop_stability("0", "1/(s+1)").stable
     assert loop_stability("1/(s-2)", "0").n_rhp == 1
@@ -572,7 +573,7 @@ def test_crossover_below_every_grid_is_found():
     AssertionError). Near s = 0 the characteristic polynomial is
     s (s - 2e-4)(s - 2.5e-5)(s - 39850) + 1.43e-40 ~ -1.99e-4 s + 1.43e-40, so the pole at 0
     moves to s = 7.2e-37 > 0: all four closed-loop poles are in the right half-plane."""
-    from piezoctl.margins import loop_stability
+    from piezoctl.lti.margins import loop_stability
 
     st = loop_stability("4.77089e-41/((s-0.0002)*s)",
                         "3/((s-2.5e-05)*(s-39850))*exp(-2.5e-05*s)")

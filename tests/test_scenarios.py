@@ -1,4 +1,4 @@
-"""Closed-loop validation scenarios (piezoctl.scenarios): the figures against closed forms, the
+"""Closed-loop validation scenarios (piezoctl.stages.scenarios): the figures against closed forms, the
 simulate section's checks, the continuous loop through the library call."""
 
 import subprocess
@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from piezoctl.actuator import ActuatorModel, make_runs, simulate_held
-from piezoctl.scenarios import (creep_figures, loop_width, simulate_section_problems,
+from piezoctl.stages.actuator import ActuatorModel, make_runs, simulate_held
+from piezoctl.stages.scenarios import (creep_figures, loop_width, simulate_section_problems,
                                 sine_figures, step_figures)
-from piezoctl.spec import parse_spec
+from piezoctl.io.spec import parse_spec
 
 H = 5e-5
 PAPER = Path("specs/paper.yaml").read_text()
@@ -53,8 +53,8 @@ def test_open_loop_creep_drift_follows_the_creep_law():
     once the mechanics settled, so the drift between the window means is a g_c times the
     difference of the window means of e^{-(t-T)/tau}. The PI loop (integral gain about 240
     rad/s with the actuator) leaves |S| ~ (1/tau) / 240 ~ 1.4 % of it."""
-    from piezoctl.discretize import implement_controller
-    from piezoctl.pid import pid_tf
+    from piezoctl.lti.discretize import implement_controller
+    from piezoctl.stages.pid import pid_tf
 
     model = ActuatorModel(hysteresis=False, noise=0.0, a1=2000.0)
     a, t1, w, T_end = 20.0, 0.2, 0.01, 0.6
@@ -87,16 +87,27 @@ def test_the_quick_start_simulate_section_has_no_problems():
 
 
 def test_simulate_section_problems_name_their_keys():
-    spec = parse_spec(with_simulate(
+    """Every problem of the section at once with its key: through the spec's one validation
+    pass (nothing runs), and from the section's check itself."""
+    from piezoctl.errors import SpecError
+
+    text = with_simulate(
         "  controllers: [pid, nope]\n"
         "  actuator: {beta: -0.02, gamma: 0.005}\n"
         "  operating_points: {voltages: [0, 20, 140]}\n"
         "  creep: {duration: 0.1, drift_from: 0.2}\n"
-        "  sine: {frequencies: [1.0, 5000.0]}\n"))
+        "  sine: {frequencies: [1.0, 5000.0]}\n")
+    expected = {"simulate.controllers[1]", "simulate.actuator.beta", "simulate.actuator.points",
+                "simulate.operating_points.voltages[2]", "simulate.creep.duration",
+                "simulate.sine.frequencies[1]"}
+    with pytest.raises(SpecError) as err:
+        parse_spec(text)
+    assert all(k in str(err.value) for k in expected)
+    from piezoctl.io.spec import Spec, load_yaml
+
+    spec = Spec.model_validate(load_yaml(text))   # the schema alone, without the pass
     keys = {k for k, _ in simulate_section_problems(spec)}
-    assert {"simulate.controllers[1]", "simulate.actuator.beta", "simulate.actuator.points",
-            "simulate.operating_points.voltages[2]", "simulate.creep.duration",
-            "simulate.sine.frequencies[1]"} <= keys
+    assert expected <= keys
 
 
 def test_a_bad_simulate_section_is_exit_2_with_one_message(tmp_path):
@@ -114,10 +125,10 @@ def test_a_bad_simulate_section_is_exit_2_with_one_message(tmp_path):
 
 # --- the library call, continuous loop ---------------------------------------------------------
 def test_continuous_case_through_the_library_converges_and_says_so():
-    from piezoctl.implement import Design
-    from piezoctl.pid import pid_tf
-    from piezoctl.scenarios import actuator_from_spec, simulate_designs
-    from piezoctl.system import DelayTF
+    from piezoctl.stages.implement import Design
+    from piezoctl.stages.pid import pid_tf
+    from piezoctl.stages.scenarios import actuator_from_spec, simulate_designs
+    from piezoctl.lti.system import DelayTF
 
     spec = parse_spec(PAPER)
     F = DelayTF([1.0, 64.8, 2.026e7], np.polymul([444.67, 444.67 * 39850], [0.005 / 3, 1.0]))

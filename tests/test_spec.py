@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from piezoctl.errors import SpecError
-from piezoctl.spec import load_spec, load_yaml, parse_spec
+from piezoctl.io.spec import load_spec, load_yaml, parse_spec
 
 MINIMAL = """
 plant:

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from piezoctl.errors import InputError
-from piezoctl.system import DelayTF
+from piezoctl.lti.system import DelayTF
 
 
 def test_control_round_trip():

@@ -1,0 +1,671 @@
+"""The design spec: YAML validated by pydantic (unknown keys rejected, all errors at once).
+
+PyYAML follows YAML 1.1, where ``2.01e7`` and ``1e-3`` are *strings*; the loader used here adds
+a resolver so that every decimal number with an exponent is a float (methods notes section 7).
+Every problem in a spec is reported at once with its key path, e.g.
+``pid.bounds.kp: expected [low, high] with low <= high``.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal, Optional, Union
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from piezoctl.errors import SpecError
+
+# --- YAML loading: YAML 1.2 scalars, duplicate keys, line numbers ------------------------------
+_FLOAT_RE = re.compile(r"""^(?:[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?(?:[eE][-+]?[0-9]+)
+    |[-+]?\.[0-9_]+(?:[eE][-+]?[0-9]+)?
+    |[-+]?(?:[0-9][0-9_]*)\.[0-9_]*
+    |[-+]?\.(?:inf|Inf|INF)
+    |\.(?:nan|NaN|NAN))$""", re.X)
+_INT_RE = re.compile(r"^(?:[-+]?[0-9][0-9_]*|0o[0-7_]+|0x[0-9a-fA-F_]+)$")
+_BOOL_RE = re.compile(r"^(?:true|True|TRUE|false|False|FALSE)$")
+_INT_TAG, _FLOAT_TAG, _BOOL_TAG = ("tag:yaml.org,2002:int", "tag:yaml.org,2002:float",
+                                   "tag:yaml.org,2002:bool")
+_YAML11_ONLY = (_INT_TAG, _FLOAT_TAG, _BOOL_TAG, "tag:yaml.org,2002:timestamp")
+MAX_YAML_NODES = 100_000  # after expanding aliases: a spec is a page of YAML
+
+_LOADER = None
+
+
+def _loader():
+    """SafeLoader with YAML 1.2 core-schema scalars: ``2.01e7`` and ``1e-3`` are floats (YAML 1.1
+    reads them as strings), ``010`` is ten (not octal), ``1:30`` is a string (not 90), ``yes`` and
+    ``no`` are strings (pydantic still reads them as booleans where a boolean is expected),
+    ``2001-12-14`` is a string (not a date)."""
+    global _LOADER
+    if _LOADER is not None:
+        return _LOADER
+    import yaml
+
+    base = getattr(yaml, "CSafeLoader", yaml.SafeLoader)  # libyaml's parser: 10x faster
+
+    class SpecLoader(base):
+        pass
+
+    SpecLoader.yaml_implicit_resolvers = {
+        k: [(tag, rx) for tag, rx in v if tag not in _YAML11_ONLY]
+        for k, v in yaml.SafeLoader.yaml_implicit_resolvers.items()}
+    SpecLoader.add_implicit_resolver(_BOOL_TAG, _BOOL_RE, list("tTfF"))
+    SpecLoader.add_implicit_resolver(_INT_TAG, _INT_RE, list("-+0123456789"))
+    SpecLoader.add_implicit_resolver(_FLOAT_TAG, _FLOAT_RE, list("-+0123456789."))
+
+    def construct_int(loader, node):
+        v = loader.construct_scalar(node).replace("_", "")
+        if v.startswith(("0o", "0x")):
+            return int(v, 0)
+        return int(v, 10)
+
+    SpecLoader.add_constructor(_INT_TAG, construct_int)
+    _LOADER = SpecLoader
+    return SpecLoader
+
+
+@dataclass
+class YamlDocument:
+    """A parsed spec: the data, the line of every key path, duplicate keys found."""
+
+    data: object
+    lines: dict          # key path (tuple of str and int) -> 1-based line
+    duplicates: list     # (key path, line, line of the first occurrence)
+
+
+def _walk(root, source: str) -> tuple[dict, list]:
+    """Lines of every key path and duplicate mapping keys, without recursion; refuses an alias
+    cycle and a document that expands to more than MAX_YAML_NODES nodes."""
+    import yaml
+
+    lines: dict = {(): root.start_mark.line + 1}
+    dups: list = []
+    stack = [(root, (), frozenset())]
+    count = 0
+    while stack:
+        node, path, above = stack.pop()
+        count += 1
+        if count > MAX_YAML_NODES:
+            raise SpecError(f"{source}: the YAML expands to more than {MAX_YAML_NODES} values "
+                            f"(through aliases); a spec is much smaller")
+        if id(node) in above:
+            raise SpecError(f"{source}:{node.start_mark.line + 1}: invalid YAML: an alias refers "
+                            f"to the value that contains it (a recursive structure)")
+        inner = above | {id(node)}
+        if isinstance(node, yaml.MappingNode):
+            seen: dict = {}
+            for k, v in node.value:
+                if k.tag == "tag:yaml.org,2002:merge":
+                    stack.append((v, path, inner))
+                    continue
+                key = k.value if isinstance(k, yaml.ScalarNode) else f"<{k.tag}>"
+                sub = path + (key,)
+                line = k.start_mark.line + 1
+                if key in seen:
+                    dups.append((sub, line, seen[key]))
+                else:
+                    seen[key] = line
+                    lines.setdefault(sub, line)
+                stack.append((v, sub, inner))
+        elif isinstance(node, yaml.SequenceNode):
+            for i, v in enumerate(node.value):
+                sub = path + (i,)
+                lines.setdefault(sub, v.start_mark.line + 1)
+                stack.append((v, sub, inner))
+    return lines, dups
+
+
+def parse_yaml(text: str, source: str = "<spec>") -> YamlDocument:
+    """Parse YAML text; syntax errors name the line and column (SpecError)."""
+    import yaml
+
+    try:
+        loader = _loader()(text)
+        try:
+            node = loader.get_single_node()
+            if node is None:
+                return YamlDocument(None, {}, [])
+            lines, dups = _walk(node, source)
+            data = loader.construct_document(node)
+        finally:
+            loader.dispose()
+    except SpecError:
+        raise
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        where = f"{source}:{mark.line + 1}:{mark.column + 1}" if mark else source
+        what = exc.problem or exc.context or "syntax error"
+        if what.startswith("but ") and exc.context:
+            what = f"{exc.context}, {what}"
+        raise SpecError(f"{where}: invalid YAML: {what}") from None
+    except yaml.YAMLError as exc:
+        raise SpecError(f"{source}: invalid YAML: {exc}") from None
+    except RecursionError:
+        raise SpecError(f"{source}: invalid YAML: nested too deeply") from None
+    except ValueError as exc:  # e.g. an int or timestamp scalar that does not convert
+        raise SpecError(f"{source}: invalid YAML: {exc}") from None
+    return YamlDocument(data, lines, dups)
+
+
+def load_yaml(text: str, source: str = "<spec>"):
+    """Parse YAML text into Python data; syntax errors and duplicate keys name the line."""
+    doc = parse_yaml(text, source)
+    if doc.duplicates:
+        raise SpecError("\n".join(f"{source}:{line}: {_fmt_loc(path)}: duplicate key (first at "
+                                   f"line {first})" for path, line, first in doc.duplicates))
+    return doc.data
+
+
+# --- models ----------------------------------------------------------------------------------
+class _Model(BaseModel):
+    # allow_inf_nan=False: every float of a spec is finite (`.inf` or `.nan` is reported with its
+    # key path, never handed to a stage)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+Bounds = tuple[float, float]
+
+
+def _check_bounds(v: dict[str, Bounds]) -> dict[str, Bounds]:
+    for name, (lo, hi) in v.items():
+        if not lo <= hi:
+            raise ValueError(f"{name}: expected [low, high] with low <= high, got [{lo}, {hi}]")
+    return v
+
+
+class HKASettings(_Model):
+    """Heuristic Kalman Algorithm settings (paper: N = 50, N_xi = 3, alpha = 0.3)."""
+
+    n_samples: int = Field(50, ge=2, le=5000, description="N: samples drawn per iteration")
+    n_best: int = Field(3, ge=1, description="N_xi: best samples kept as the measurement")
+    alpha: float = Field(0.3, gt=0, le=1, description="slowdown coefficient of the variance")
+    max_iter: int = Field(80, ge=1, le=10000, description="iteration limit")
+    tol: float = Field(0.005, gt=0, description="stop when the N_xi best lie within tol "
+                                                "(scaled variables)")
+    seed: Optional[int] = Field(None, ge=0, description="seed of this stage (default: the spec "
+                                                         "seed)")
+
+    @model_validator(mode="after")
+    def _nbest(self):
+        if self.n_best > self.n_samples:
+            raise ValueError("n_best must not exceed n_samples")
+        return self
+
+
+class ExperimentSpec(_Model):
+    """One measured experiment for the identify stage: a time record (CSV or TSV) or, with
+    ``kind: frf``, frequency-response data (frequency with magnitude and phase, or real and
+    imaginary parts)."""
+
+    file: str = Field(..., description="path, relative to the spec file")
+    kind: Literal["time", "frf"] = Field("time", description="time record, or frequency "
+                                                             "response (frf)")
+    time_col: Optional[Union[int, str]] = Field(None, description="name or 0-based index; "
+                                                "default: a column named time or t, else "
+                                                "give sample_rate")
+    input_col: Optional[Union[int, str]] = Field(None, description="input u (name or 0-based "
+                                                 "index; default: u or input, else 0)")
+    output_col: Optional[Union[int, str]] = Field(None, description="output y (default: y or "
+                                                  "output, else 1)")
+    header: Optional[bool] = Field(None, description="true/false; default: detect")
+    sample_rate: Optional[float] = Field(None, gt=0, description="Hz, when there is no time "
+                                                                   "column")
+    delimiter: Optional[str] = Field(None, description="default: detect (tab, comma, "
+                                                       "semicolon, whitespace)")
+    u_offset: Union[float, str] = Field("first", description="first | mean | none | mean:N | "
+                                                             "a value (operating point)")
+    y_offset: Union[float, str] = Field("first", description="as u_offset")
+    t_start: Optional[float] = Field(None, description="use samples from this time (s)")
+    t_stop: Optional[float] = Field(None, description="use samples up to this time (s)")
+    intersample: Optional[Literal["zoh", "foh"]] = Field(
+        None, description="this record's input between samples (default: identify.intersample)")
+    freq_unit: Optional[Literal["Hz", "rad/s"]] = Field(None, description="frf: frequency unit "
+                                                        "(default: from the header, else Hz)")
+    magnitude: Optional[Literal["linear", "dB"]] = Field(None, description="frf: magnitude "
+                                                         "(default: from the header, else "
+                                                         "linear)")
+    phase_unit: Optional[Literal["deg", "rad"]] = Field(None, description="frf: phase unit "
+                                                        "(default: from the header, else deg)")
+    units: dict[str, str] = Field({}, description="recorded units, e.g. {u: V, y: um}")
+    name: Optional[str] = None
+
+    @model_validator(mode="after")
+    def _kind_fields(self):
+        time_only = ("time_col", "input_col", "output_col", "sample_rate", "t_start", "t_stop",
+                     "intersample")
+        frf_only = ("freq_unit", "magnitude", "phase_unit")
+        bad = [k for k in (time_only if self.kind == "frf" else frf_only)
+               if getattr(self, k) is not None]
+        if self.kind == "frf" and (self.u_offset != "first" or self.y_offset != "first"):
+            bad += ["u_offset/y_offset"]
+        if bad:
+            raise ValueError(f"{', '.join(bad)}: not used by a kind: {self.kind} experiment")
+        return self
+
+
+class StructureSpec(_Model):
+    """Model structure num(s) e^{-t0 s}/den(s); default (b1 s + b0) e^{-t0 s}/(s^2 + a1 s + a0)."""
+
+    num_order: int = Field(1, ge=0)
+    den_order: int = Field(2, ge=1)
+    zeros: list[float] = Field([], description="fixed zeros as factors (s + z), e.g. [39850]")
+    fixed: dict[str, float] = Field({}, description="parameters held at a value, e.g. {t0: 2e-4}")
+    delay: bool = Field(True, description="estimate the delay t0")
+    offset: bool = Field(True, description="estimate a constant output offset y0")
+
+
+class IdentifySpec(_Model):
+    """Section 3.1: output-error fits of the experiments and the parameter box across them."""
+
+    experiments: list[ExperimentSpec] = Field(..., min_length=1)
+    structure: StructureSpec = StructureSpec()
+    box_parameters: Optional[list[str]] = Field(None, description="parameters forming the box "
+                                                "(default: every estimated one but y0)")
+    margin_percent: float = Field(0.0, ge=0, description="widen the hull by this percentage")
+    t0_max: Optional[float] = Field(None, gt=0, description="upper bound of the delay, s")
+    intersample: Literal["zoh", "foh"] = Field(
+        "zoh", description="the input between samples: zoh (held, a DAQ or DSP output) or foh "
+                           "(linear)")
+    initial: Literal["auto", "rest", "estimate"] = Field(
+        "auto", description="initial state: auto (estimate it when the record does not start "
+                            "at rest), rest (u[0] held before the record), estimate")
+
+
+class PlantSpec(_Model):
+    """The uncertain plant family, eq. (10): expression with named parameters and their box."""
+
+    family: Optional[str] = Field(None, description="expression with named parameters")
+    parameters: Optional[dict[str, Bounds]] = Field(
+        None, description="[low, high] for each parameter (the parameter box)")
+    central: Optional[dict[str, float]] = Field(
+        None, description="central plant (default: the box centre); the H-inf design uses it")
+    identified: Optional[str] = Field(
+        None, description="`identify` (this spec's identify stage) or a path to an identify.json "
+                          "whose parameter box replaces `parameters`")
+
+    _b = field_validator("parameters")(lambda v: _check_bounds(v) if v else v)
+
+    @model_validator(mode="after")
+    def _either(self):
+        if self.family is None:
+            raise ValueError("family: an expression of the plant family is required")
+        if self.parameters is None and self.identified is None:
+            raise ValueError("give `parameters` (the box) or `identified` (an identify.json)")
+        return self
+
+
+class NominalSpec(_Model):
+    """The nominal model G used for the PID design: an expression or a member of the family."""
+
+    expression: Optional[str] = Field(None, description="nominal model, e.g. eq. (11)")
+    member: Optional[Union[Literal["central"], dict[str, float]]] = Field(
+        None, description="`central` or parameter values: the nominal is a family member")
+
+    @model_validator(mode="after")
+    def _one(self):
+        if (self.expression is None) == (self.member is None):
+            raise ValueError("give exactly one of `expression` or `member`")
+        return self
+
+
+class ShapingSpec(_Model):
+    """Shaping filter family F (eq. 12), optimized by problem (13)."""
+
+    family: str = Field(..., description="filter expression with named parameters")
+    parameters: dict[str, Bounds] = Field(..., description="[low, high] per filter parameter")
+    compare: Optional[dict[str, float]] = Field(
+        None, description="a given filter to evaluate too (e.g. the paper's printed one)")
+    hka: HKASettings = HKASettings(max_iter=60)
+    inner_grid: int = Field(2, ge=2, le=6, description="plants per axis of the inner set used "
+                            "inside the min-max (2 = the vertices; the centre is added)")
+    rounds: int = Field(4, ge=1, le=10, description="max rounds adding the worst plant found "
+                                                    "by the full search to the inner set")
+
+    _b = field_validator("parameters")(_check_bounds)
+
+
+class WorstCaseSpec(_Model):
+    hka: HKASettings = HKASettings(max_iter=40)
+
+
+class PIDSpec(_Model):
+    """The structured PID of eq. (2): a worst-case time-domain design over the family, or
+    problem (9) as printed (``objective: spectral_abscissa``), subject to b >= nu and
+    ||W1 S|| <= ws_bound."""
+
+    objective: Literal["worst_settling", "worst_iae", "worst_itae", "spectral_abscissa"] = Field(
+        "worst_settling", description="worst_settling: minimize the worst-case settling time "
+        "over the family (overshoot and steady-state error bounded over the family); "
+        "worst_iae / worst_itae: a smooth worst-case integral; spectral_abscissa: problem (9) "
+        "of the paper")
+    ws_bound: Union[float, Literal["relaxed", "off"]] = Field(
+        1.0, description="bound on ||W1 S||_inf: 1 (the paper), a number, `relaxed` (the "
+        "smallest value the search attains times 1 + ws_slack) or `off`")
+    ws_slack: float = Field(0.1, ge=0, description="relative slack of `ws_bound: relaxed`")
+    problem9: bool = Field(True, description="with a time-domain objective, also solve problem "
+                           "(9) as printed and verify it beside the performance design")
+    n_interior: int = Field(4, ge=0, le=200, description="random interior plants of the inner "
+                            "set (besides the vertices and the centre)")
+    rounds: int = Field(3, ge=1, le=10, description="outer-approximation rounds: the worst "
+                        "plant of the box joins the inner set")
+    design_margin: float = Field(0.02, ge=0, lt=0.5, description="the time-domain search aims "
+                                 "at the settling band and bounds tightened by this fraction "
+                                 "of the band (room for plants between the searched ones)")
+    window: Optional[float] = Field(None, gt=0, description="simulated window of a candidate, "
+                                    "s (default 2 x performance.settling_time; the modal "
+                                    "envelope covers the time after it)")
+    time_step: Optional[float] = Field(None, gt=0, description="largest simulation step of a "
+                                       "candidate, s (default delay/2; the delay is a whole "
+                                       "number of steps)")
+
+    bounds: dict[Literal["kp", "ki", "kd", "tau"], Bounds] = Field(
+        {"kp": (0.0, 10.0), "ki": (0.0, 1e4), "kd": (0.0, 10.0), "tau": (1e-6, 1.0)},
+        description="search domain D (eq. 3)")
+    margin_bound: Union[float, Literal["auto"]] = Field(
+        "auto", description="lower bound on b(G,K): a number, or `auto` = the worst-case nu-gap "
+                            "of the previous stage")
+    pade_order: int = Field(2, ge=1, le=10, description="Pade order of the delay in the model "
+                                                        "whose spectral abscissa is minimized")
+    stability_pade_order: int = Field(10, ge=1, le=10, description="Pade order used to screen "
+                                      "candidates for stability (the final design is certified "
+                                      "with the exact delay)")
+    log_scale: Optional[dict[str, bool]] = Field(
+        None, description="search these in log scale (default: tau; kd too in the time-domain "
+                          "design, from kd_max * 1e-6)")
+    hka: HKASettings = HKASettings(max_iter=100)
+    compare: Optional[dict[Literal["kp", "ki", "kd", "tau"], float]] = Field(
+        None, description="a given PID to evaluate too (e.g. the paper's gains, eq. 14)")
+
+    @field_validator("bounds")
+    @classmethod
+    def _bounds(cls, v):
+        problems = []
+        missing = {"kp", "ki", "kd", "tau"} - set(v)
+        if missing:
+            problems.append(f"missing bounds for {', '.join(sorted(missing))}")
+        for name, (lo, hi) in v.items():
+            if not lo <= hi:
+                problems.append(f"{name}: expected [low, high] with low <= high, got "
+                                f"[{lo}, {hi}]")
+        if "tau" in v and v["tau"][0] <= 0:
+            problems.append("tau: the lower bound must be > 0 (tau is a time constant)")
+        if problems:
+            raise ValueError("; ".join(problems))
+        return v
+
+
+class HinfSpec(_Model):
+    """Full-order H-infinity comparison: augw(G_central with Pade, W1, W2) + hinfsyn."""
+
+    enabled: bool = True
+    pade_order: int = Field(2, ge=1, le=10)
+    control_weight: float = Field(1e-3, gt=0, description="W2: small constant weight on the "
+                                  "control signal, needed for a full-rank D12")
+    compare: Optional[str] = Field(None, description="a given controller expression to "
+                                                     "evaluate too (e.g. eq. 15)")
+
+
+class PerformanceSpec(_Model):
+    """Step-response requirements (Section 3.2)."""
+
+    settling_time: float = Field(5e-3, gt=0, description="seconds")
+    settling_band: float = Field(0.02, gt=0, lt=1, description="relative band around the "
+                                                               "setpoint (0.02 = 2 %)")
+    max_overshoot: Union[float, Literal["band"]] = Field(
+        0.0, description="percent, or `band`: an overshoot within the settling band counts as "
+                         "none (it is not told apart from settling ripple)")
+    overshoot_tolerance: float = Field(0.01, ge=0, description="percent counted as none")
+    steady_state_error: float = Field(1e-3, gt=0, description="relative (0.001 = 0.1 %): the "
+                                      "final value |y(inf) - r|/|r|, exact")
+    max_residual: Optional[float] = Field(None, gt=0, description="relative bound on the "
+                                          "ringing left after settling_time: sup |y - r|/|r| "
+                                          "over t >= settling_time (whole time axis)")
+
+    @field_validator("max_overshoot")
+    @classmethod
+    def _os(cls, v):
+        if v != "band" and not v >= 0:
+            raise ValueError("expected a percentage >= 0 or `band`")
+        return v
+
+
+class VerifySpec(_Model):
+    n_random: int = Field(20, ge=0, le=10000, description="random plants of the box besides the "
+                                                          "vertices")
+    t_final: float = Field(0.02, gt=0, description="simulated time, seconds")
+    dt: float = Field(2.5e-5, gt=0, description="largest simulation step and output step of "
+                      "the CSV files, seconds (the delay is a whole number of steps; the step "
+                      "is halved until two steps agree)")
+    grid: int = Field(3, ge=0, le=6, description="plants per axis of a grid of the box "
+                      "(0 or 2: none besides the vertices)")
+    horizon: float = Field(2.0, gt=0, description="longest simulated time, s, when the modal "
+                           "envelope at t_final does not yet keep a response in the band")
+
+
+class ImplementationSpec(_Model):
+    """The controller on the board (issue 9): rate, discretization, delays, amplifier, precision."""
+
+    sample_rate: float = Field(..., gt=0, description="Hz (paper: 20 kHz)")
+    method: Literal["tustin", "tustin_prewarp", "zoh", "matched"] = Field(
+        "tustin", description="discretization of F and K: tustin, tustin_prewarp (give "
+                              "prewarp_frequency), zoh, matched (pole-zero)")
+    prewarp_frequency: Optional[float] = Field(None, gt=0, description="rad/s, for "
+                                                "tustin_prewarp")
+    computation_delay: float = Field(1.0, ge=0, description="samples between the ADC sample "
+                                     "and the DAC update (default 1: the output computed from "
+                                     "y[k] is written at the next tick)")
+    u_limits: Optional[Bounds] = Field(None, description="amplifier range [low, high] in the "
+                                       "plant's input units (V); none: no saturation")
+    anti_windup: Literal["clamp", "back_calculation"] = Field(
+        "clamp", description="clamp: the integrator's state is held at the saturated output; "
+                             "back_calculation: it tracks it with back_calculation_gain")
+    back_calculation_gain: Optional[float] = Field(None, gt=0, description="1/T_t, 1/s "
+                                                   "(Astrom-Hagglund: T_t ~ Ti for a PI)")
+    precision: Literal["float32", "float64"] = Field("float32", description="coefficients "
+                                                     "and arithmetic on the board")
+    reference: float = Field(1.0, description="reference step amplitude in the plant's output "
+                                              "units (paper's experiment: 20 um)")
+    rates: Optional[list[float]] = Field(None, description="rates of the sweep, Hz (default: "
+                                         "sample_rate only; `implement --rates` overrides)")
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        problems = implementation_section_problems(self)
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
+
+
+def implementation_section_problems(impl: "ImplementationSpec") -> list[str]:
+    """Checks of the `implementation` section on its own (the semantic checks against the plant
+    family are :func:`piezoctl.stages.implement.implementation_checks`)."""
+    out = []
+    nyq = 3.141592653589793 * impl.sample_rate
+    if impl.method == "tustin_prewarp":
+        if impl.prewarp_frequency is None:
+            out.append("method tustin_prewarp needs prewarp_frequency (rad/s)")
+        elif impl.prewarp_frequency >= nyq:
+            out.append(f"prewarp_frequency {impl.prewarp_frequency:g} rad/s must be below the "
+                       f"Nyquist frequency pi*sample_rate = {nyq:.6g} rad/s")
+    elif impl.prewarp_frequency is not None:
+        out.append(f"prewarp_frequency is only used by method tustin_prewarp (method is "
+                   f"{impl.method})")
+    if impl.anti_windup == "back_calculation" and impl.back_calculation_gain is None:
+        out.append("anti_windup back_calculation needs back_calculation_gain (1/T_t, 1/s)")
+    if impl.u_limits is not None and not impl.u_limits[0] < impl.u_limits[1]:
+        out.append(f"u_limits: expected [low, high] with low < high, got "
+                   f"[{impl.u_limits[0]:g}, {impl.u_limits[1]:g}]")
+    if impl.reference == 0:
+        out.append("reference: the step amplitude must not be 0")
+    if impl.rates is not None and any(r <= 0 for r in impl.rates):
+        out.append("rates: every rate must be > 0 Hz")
+    return out
+
+
+class ActuatorPointSpec(_Model):
+    """The mechanics (k, a0, a1) of the actuator at one operating point and step direction."""
+
+    voltage: float = Field(..., description="operating point, V")
+    direction: Literal["up", "down"]
+    k: float = Field(..., gt=0)
+    a0: float = Field(..., gt=0)
+    a1: float = Field(..., gt=0)
+
+
+class ActuatorSpec(_Model):
+    """The nonlinear actuator of the closed-loop validation (issue 10); every parameter left out
+    is the simulated bimorph's (piezoctl.stages.bimorph.Bimorph)."""
+
+    k: Optional[float] = Field(None, description="mechanics gain (nominal); bimorph: 410")
+    a0: Optional[float] = Field(None, description="bimorph: 2.08e7")
+    a1: Optional[float] = Field(None, description="bimorph: 57.5")
+    zero: Optional[float] = Field(None, description="rad/s; bimorph: 39850")
+    delay: Optional[float] = Field(None, ge=0, description="sensor delay, s; bimorph: 2e-4")
+    noise: Optional[float] = Field(None, ge=0, description="sensor noise standard deviation, "
+                                   "um; bimorph: 0.01")
+    hysteresis: Optional[bool] = Field(None, description="Bouc-Wen on (bimorph: true)")
+    alpha: Optional[float] = Field(None, description="Bouc-Wen alpha; bimorph: 0.12")
+    beta: Optional[float] = Field(None, description="Bouc-Wen beta, 1/V; bimorph: 0.015")
+    gamma: Optional[float] = Field(None, description="Bouc-Wen gamma, 1/V; bimorph: 0.005")
+    creep: Optional[bool] = Field(None, description="creep on (bimorph: true)")
+    creep_gain: Optional[float] = Field(None, ge=0, description="bimorph: 0.03")
+    creep_tau: Optional[float] = Field(None, gt=0, description="s; bimorph: 0.3")
+    mechanics: Literal["point", "nominal"] = Field(
+        "point", description="point: (k, a0, a1) held at the operating point's value for the "
+                             "run's step direction (`points`; a sine takes the mean of up and "
+                             "down); nominal: the actuator's k, a0, a1 everywhere")
+    points: Optional[list[ActuatorPointSpec]] = Field(
+        None, description="(k, a0, a1) per operating point and direction (default: the "
+                          "bimorph's PAPER_POINTS at 0, 40, 80 V)")
+    hysteresis_state: Literal["ascending", "reset"] = Field(
+        "ascending", description="Bouc-Wen state at rest at an operating point: reached by a "
+                                 "monotone rise from 0 V (ascending), or 0 (reset, the "
+                                 "bimorph's convention for its recorded steps)")
+
+
+class StepScenarioSpec(_Model):
+    amplitude: float = Field(20.0, description="reference step, um (paper Fig. 6: 20 um)")
+    duration: float = Field(0.1, gt=0, description="simulated time, s (a settling time counts "
+                            "as determined when the response stays in the band over the last "
+                            "third of it)")
+
+
+class OperatingPointsSpec(_Model):
+    voltages: list[float] = Field([0.0, 40.0, 80.0], min_length=1, description="operating "
+                                  "points, V (the identify stage's: 0, 40, 80 V)")
+    amplitude: float = Field(20.0, description="steps of +- this many um around each point")
+    duration: float = Field(0.1, gt=0, description="simulated time per step, s")
+
+
+class SineScenarioSpec(_Model):
+    amplitude: float = Field(20.0, gt=0, description="um: the reference runs 0 -> 2 amplitude "
+                             "-> 0 (amplitude (1 - cos w t))")
+    frequencies: Optional[list[float]] = Field(None, description="Hz (default: n_frequencies "
+                                               "geometric from f_min to bandwidth_fraction "
+                                               "times the smallest closed-loop bandwidth)")
+    n_frequencies: int = Field(3, ge=1, le=8)
+    f_min: float = Field(1.0, gt=0, description="Hz")
+    bandwidth_fraction: float = Field(0.1, gt=0, le=1)
+    periods: float = Field(1.5, ge=1.0, description="simulated periods; the loop is taken over "
+                           "the last whole period between reference extrema")
+
+
+class CreepScenarioSpec(_Model):
+    amplitude: float = Field(20.0, description="held reference step, um")
+    duration: float = Field(2.0, gt=0, description="s")
+    drift_from: float = Field(0.2, gt=0, description="the drift is measured from this time, s "
+                              "(after the open loop's lightly damped ringing)")
+    average: float = Field(0.01, gt=0, description="the output is averaged over this long at "
+                           "both ends of the drift, s")
+
+
+class ContinuousSimSpec(_Model):
+    """The continuous loop (a spec without an `implementation` section)."""
+
+    dt: Optional[float] = Field(None, gt=0, description="first step, s (default: the sensor "
+                                "delay / 4); halved until two steps agree")
+    tol: float = Field(2e-3, gt=0, description="agreement of two steps, relative to the "
+                       "largest reference amplitude (2e-3: a tenth of a 2 % band)")
+    max_halvings: int = Field(3, ge=0, le=6)
+    check_horizon: float = Field(0.03, gt=0, description="s: the agreement is checked over "
+                                 "the first check_horizon seconds (the transients), then every "
+                                 "run is simulated over its whole horizon at the step found")
+
+
+class SimulateSpec(_Model):
+    """Closed-loop validation on the nonlinear actuator (issue 10)."""
+
+    scenarios: list[Literal["step", "operating_points", "sine", "creep"]] = Field(
+        ["step", "operating_points", "sine", "creep"], min_length=1,
+        description="what `piezoctl simulate` runs")
+    design_scenarios: Optional[list[Literal["step", "operating_points", "sine", "creep"]]] = \
+        Field(None, description="what `piezoctl design` runs (default: scenarios)")
+    controllers: Optional[list[str]] = Field(
+        None, description="designs to simulate (default: pid, pid_problem9, hinf, as far as "
+                          "the spec makes them)")
+    gate: bool = Field(False, description="results.json's meets_spec also needs the primary "
+                       "design to meet the performance spec on the nonlinear actuator")
+    seed: Optional[int] = Field(None, description="seed of the sensor noise (default: the "
+                                "spec's seed)")
+    actuator: ActuatorSpec = ActuatorSpec()
+    step: StepScenarioSpec = StepScenarioSpec()
+    operating_points: OperatingPointsSpec = OperatingPointsSpec()
+    sine: SineScenarioSpec = SineScenarioSpec()
+    creep: CreepScenarioSpec = CreepScenarioSpec()
+    continuous: ContinuousSimSpec = ContinuousSimSpec()
+
+
+class OutputSpec(_Model):
+    dir: Optional[str] = Field(None, description="default results/<spec name>/")
+    plots: bool = True
+
+
+class Spec(_Model):
+    """A piezoctl design spec. See README 'Spec reference'."""
+
+    name: Optional[str] = Field(None, description="name of the design (default: file stem)")
+    seed: int = Field(0, ge=0, description="seed of every random choice (HKA, random plants)")
+    plant: PlantSpec
+    identify: Optional[IdentifySpec] = None
+    nominal: NominalSpec
+    shaping: Optional[ShapingSpec] = None
+    worst_case: WorstCaseSpec = WorstCaseSpec()
+    weight: dict[Literal["W1"], str] = Field(..., description="W1: sensitivity weight")
+    pid: PIDSpec = PIDSpec()
+    hinf: HinfSpec = HinfSpec()
+    performance: PerformanceSpec = PerformanceSpec()
+    verify: VerifySpec = VerifySpec()
+    implementation: Optional[ImplementationSpec] = None
+    simulate: Optional[SimulateSpec] = None
+    output: OutputSpec = OutputSpec()
+
+
+def _fmt_loc(loc) -> str:
+    from piezoctl.io.validate import key_path
+
+    return key_path(loc) or "(top level)"
+
+
+def parse_spec(text: str, source: str = "<spec>", base_dir: str | Path | None = None,
+               stages=None) -> Spec:
+    """Validate a spec's text in one pass (:mod:`piezoctl.io.validate`): YAML syntax, duplicate
+    keys, schema and semantics; raises one SpecError listing every problem with its key path
+    and line. ``base_dir``: where relative paths in the spec start (the spec's folder);
+    ``stages``: the stages about to run (None: all; a problem scoped to other stages passes)."""
+    from piezoctl.io.validate import validate_text
+
+    return validate_text(text, source, base_dir, stages)
+
+
+def load_spec(path: str | Path, stages=None) -> tuple[Spec, str]:
+    """Read and validate a spec file; returns (spec, text). Errors name the file and key."""
+    from piezoctl.io.files import read_text_file
+
+    text = read_text_file(path, "spec file", error=SpecError)
+    return parse_spec(text, str(path), Path(path).parent, stages), text
+
+
+def json_schema() -> dict:
+    return Spec.model_json_schema()

@@ -1,0 +1,278 @@
+"""Batched closed-loop step responses of (controller x plant) pairs, the loop delay exact.
+
+For every controller C_c(s) = n_c/d_c and every plant P_p(s) e^{-T_p s} = n_p/d_p e^{-T_p s}
+(strictly proper rational part), the unity-feedback loop with a reference step r at t = 0 from
+rest,
+
+    u = C_c (r - y),     y(t) = y_p(t - T_p),     y_p = P_p u,
+
+is simulated for all C x P pairs at once. The delay sits at the sensor here; the response r -> y
+is the same as with the delay at the plant input (the loop transfer functions are identical), and
+the control u is the same signal. Over each step [t_k, t_k + h] the delayed output
+v(t) = y_p(t - T) is a known stretch of the past, represented by its cubic Hermite interpolant
+from stored values and exact derivatives (y_p' = C_p x_p' is a state readout); the loop's rational
+part, driven by that cubic, is integrated exactly by one matrix exponential per pair (Van Loan's
+block form with the chain tau^j generators). With T a whole number of steps (the step is chosen so)
+the only derivative jump of y_p (at t = 0, from the controller's feedthrough of the reference
+step) falls on a grid point, so the scheme is fourth-order accurate; stiff controllers (a
+derivative filter with tau = 1e-6) are integrated exactly, not sampled. On [T, 2T] the delayed
+output replays the open-loop response of [0, T], which is integrated exactly with a copy of that
+state (no interpolation): the reference step's derivative kick, faster than any step, enters
+exactly, and only its echoes (attenuated by |L| at high frequency) meet the cubic. Without a delay the loop
+is one LTI system with constant input: exact at any step.
+
+Why by hand: python-control and scipy simulate rational systems only (a delay becomes a Pade
+model, whose non-minimum-phase zeros add a fake undershoot, methods notes section 4), one system
+per call; a time-domain design evaluates hundreds of loops per candidate batch. Every operation
+here is batched over the pairs (numpy ``matmul`` on stacks, :func:`piezoctl.lti.linalg.expm_batch`);
+the only Python loop runs over time steps. Cross-checked against ``control.forced_response`` on
+high-order Pade models and against closed forms in the tests.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from piezoctl.errors import InputError, UnsupportedError
+from piezoctl.lti.linalg import expm_batch
+
+
+# --- realizations ------------------------------------------------------------------------------
+def scaled_companion(num: np.ndarray, den: np.ndarray):
+    """Batched observable canonical realizations of num/den (rows), frequency-scaled.
+
+    With s = w0 sigma (w0 = max_i |a_i|^(1/i) of the monic denominator) the coefficients are
+    O(1), and (A, B) = w0 (A~, B~) realize the same transfer function in s; this keeps the entries
+    of A near the root magnitudes (a0 = 2e7 times a filter pole at 4e4 would otherwise put 1e12 in
+    a companion matrix). Returns A (B, n, n), B (B, n), C (B, n), D (B,).
+    """
+    num = np.atleast_2d(np.asarray(num, float))
+    den = np.atleast_2d(np.asarray(den, float))
+    Bn = max(num.shape[0], den.shape[0])
+    num = np.broadcast_to(num, (Bn, num.shape[1]))
+    den = np.broadcast_to(den, (Bn, den.shape[1]))
+    n = den.shape[1] - 1
+    if num.shape[1] > n + 1:
+        lead = num[:, :num.shape[1] - n - 1]
+        if np.any(lead != 0):
+            raise InputError("improper transfer function in a loop simulation")
+        num = num[:, num.shape[1] - n - 1:]
+    a = den / den[:, :1]
+    b = np.concatenate([np.zeros((Bn, n + 1 - num.shape[1])), num], axis=1) / den[:, :1]
+    if n == 0:
+        return (np.zeros((Bn, 0, 0)), np.zeros((Bn, 0)), np.zeros((Bn, 0)), b[:, 0])
+    i = np.arange(1, n + 1)
+    with np.errstate(divide="ignore"):
+        mags = np.where(a[:, 1:] != 0, np.abs(a[:, 1:]) ** (1.0 / i), 0.0)
+    w0 = mags.max(axis=1)
+    w0 = np.where(w0 > 0, w0, 1.0)
+    scale = w0[:, None] ** i                      # w0^i
+    at = a[:, 1:] / scale
+    bt = b[:, 1:] / scale
+    D = b[:, 0]
+    A = np.zeros((Bn, n, n))
+    A[:, :, 0] = -at
+    if n > 1:
+        A[:, np.arange(n - 1), np.arange(1, n)] = 1.0
+    Bv = bt - D[:, None] * at
+    C = np.zeros((Bn, n))
+    C[:, 0] = 1.0
+    return A * w0[:, None, None], Bv * w0[:, None], C, D
+
+
+# --- the simulator -----------------------------------------------------------------------------
+@dataclass
+class LoopResponses:
+    """Step responses of C x P loops: ``y[c, p, k]`` and ``u[c, p, k]`` at ``t[k]``."""
+
+    t: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    h: float
+    steps_per_delay: int | None
+    scheme: str
+
+    @property
+    def dt(self) -> float:
+        return self.h
+
+
+def _cubic_generators(A, Bv, Br, h):
+    """Phi and the input columns for v = sum_j c_j tau^j (j = 0..3) and a constant r, exact."""
+    Bn, nx, _ = A.shape
+    M = np.zeros((Bn, nx + 5, nx + 5))
+    M[:, :nx, :nx] = A * h
+    M[:, :nx, nx] = Bv * h        # v enters through w3
+    M[:, :nx, nx + 4] = Br * h    # r enters through wr (constant)
+    M[:, nx, nx + 1] = 3.0        # w3' = 3 w2
+    M[:, nx + 1, nx + 2] = 2.0    # w2' = 2 w1
+    M[:, nx + 2, nx + 3] = 1.0    # w1' = w0
+    E = expm_batch(M)
+    Phi = E[:, :nx, :nx]
+    G = np.stack([E[:, :nx, nx], E[:, :nx, nx + 1] / 3.0, E[:, :nx, nx + 2] / 3.0,
+                  E[:, :nx, nx + 3]], axis=2)       # (B, nx, 4): inputs 1, tau, tau^2, tau^3
+    Gr = E[:, :nx, nx + 4]
+    return Phi, G, Gr
+
+
+def _loop_matrices(plant_num, plant_den, ctrl_num, ctrl_den):
+    """Loop [P, C] for every (c, p): X = [x_p; x_c], X' = A X + Bv v + Br r with v the delayed
+    plant output; y_p = Cy X; u = Cu X + Dc (r - v). Arrays over the C*P pairs (c major)."""
+    Ap, Bp, Cp, Dp = scaled_companion(plant_num, plant_den)
+    if np.any(Dp != 0):
+        raise UnsupportedError("loop simulation: the plant must be strictly proper")
+    Ac, Bc, Cc, Dc = scaled_companion(ctrl_num, ctrl_den)
+    nc_, np_ = Ac.shape[0], Ap.shape[0]
+    n1, n2 = Ap.shape[1], Ac.shape[1]
+    nx = n1 + n2
+    ci = np.repeat(np.arange(nc_), np_)
+    pi = np.tile(np.arange(np_), nc_)
+    Bn = nc_ * np_
+    A = np.zeros((Bn, nx, nx))
+    A[:, :n1, :n1] = Ap[pi]
+    A[:, :n1, n1:] = Bp[pi][:, :, None] * Cc[ci][:, None, :]
+    A[:, n1:, n1:] = Ac[ci]
+    Br = np.concatenate([Bp[pi] * Dc[ci][:, None], Bc[ci]], axis=1)
+    Cy = np.concatenate([Cp[pi], np.zeros((Bn, n2))], axis=1)
+    Cu = np.concatenate([np.zeros((Bn, n1)), Cc[ci]], axis=1)
+    return A, -Br, Br, Cy, Cu, Dc[ci]
+
+
+def simulate_loops(plant_num, plant_den, delays, ctrl_num, ctrl_den, t_final: float,
+                   dt: float, r: float = 1.0) -> LoopResponses:
+    """Step responses (reference ``r`` at t = 0) of every controller with every plant.
+
+    Parameters
+    ----------
+    plant_num, plant_den : arrays (P, .)
+        Rational parts of the plants (strictly proper, one common order; pad with leading zeros).
+    delays : array (P,)
+        Delays T_p in seconds (exact).
+    ctrl_num, ctrl_den : arrays (C, .)
+        Controllers (proper), e.g. PIDs ``[kp tau + kd, kp + ki tau, ki] / [tau, 1, 0]``.
+    t_final, dt : float
+        Horizon and largest step; the step is ``T / ceil(T / dt)`` so a common delay is a whole
+        number of steps (fourth order), or ``dt`` without a delay (exact).
+
+    Returns
+    -------
+    LoopResponses with ``y``, ``u`` of shape (C, P, nt).
+    """
+    delays = np.atleast_1d(np.asarray(delays, float))
+    plant_num = np.atleast_2d(np.asarray(plant_num, float))
+    plant_den = np.atleast_2d(np.asarray(plant_den, float))
+    ctrl_num = np.atleast_2d(np.asarray(ctrl_num, float))
+    ctrl_den = np.atleast_2d(np.asarray(ctrl_den, float))
+    if not (dt > 0 and t_final > dt):
+        raise InputError("loop simulation: need 0 < dt < t_final")
+    if np.any(delays < 0) or not np.all(np.isfinite(delays)):
+        raise InputError("loop simulation: delays must be finite and >= 0")
+    nC, nP = ctrl_num.shape[0], plant_num.shape[0]
+    if np.all(delays == 0):
+        return _simulate_no_delay(plant_num, plant_den, ctrl_num, ctrl_den, t_final, dt, r)
+    if np.any(delays == 0):
+        raise UnsupportedError("loop simulation: a batch mixes delayed and delay-free plants; "
+                               "simulate them in two calls")
+    T0 = float(delays.min())
+    m = int(np.ceil(T0 / dt - 1e-9))
+    h = T0 / m
+    steps = delays / h
+    whole = np.abs(steps - np.rint(steps)) <= 1e-9 * np.maximum(1.0, steps)
+    if not np.all(whole):
+        raise UnsupportedError("loop simulation: the plants' delays are not multiples of one "
+                               "step; simulate groups of equal delays")
+    mp = np.rint(steps).astype(int)                       # (P,) steps per delay
+    if not np.all(mp == mp[0]):
+        raise UnsupportedError("loop simulation: plants with different delays; simulate groups "
+                               "of equal delays")
+    m0 = int(mp[0])
+    A, Bv, Br, Cy, Cu, Dc = _loop_matrices(plant_num, plant_den, ctrl_num, ctrl_den)
+    Bn, nx = Cy.shape
+    Phi, G, Gr = _cubic_generators(A, Bv, Br, h)
+    # inputs as q = (v0, h v0', v1, h v1') at the ends of the step: tau^j coefficients = Hm q
+    G = G @ _HERMITE
+    O = np.stack([Cy, np.einsum("bi,bij->bj", Cy, A), Cu], axis=1)   # readouts (B, 3, nx)
+    M = np.concatenate([Phi, G], axis=2)                               # (B, nx, nx + 4)
+    W = np.concatenate([M, O @ M], axis=1)                             # state and readouts
+    off = np.concatenate([Gr, np.einsum("bri,bi->br", O, Gr)], axis=1) * r
+    W = np.ascontiguousarray(W.transpose(1, 2, 0))                     # pairs last: (., ., B)
+    off = np.ascontiguousarray(off.T)
+    nt = int(np.floor(t_final / h + 1e-9)) + 1
+    t = np.arange(nt) * h
+    cybr = np.einsum("bi,bi->b", Cy, Br)
+    # history of (y_p, h y_p') at grid index j in row j + m0 (rows < m0: rest before t = 0);
+    # y_p' is stored as its right limit (it jumps at t = 0 only: feedthrough of the step)
+    H = np.zeros((nt + m0, 2, Bn))
+    H[m0, 1] = h * cybr * r
+    u = np.zeros((nt, Bn))
+    u[0] = Dc * r
+    # second delay interval [T, 2T]: v(t) = y_p(t - T) replays the open-loop response of the
+    # first interval, so it is integrated exactly with a copy of that state (no interpolation;
+    # a fast derivative spike at t = 0 is reproduced exactly, only its attenuated echoes after
+    # 2T go through the Hermite cubic)
+    S = np.zeros((Bn, 2 * nx + 1, 2 * nx + 1))
+    S[:, :nx, :nx] = A * h
+    S[:, :nx, nx:2 * nx] = Bv[:, :, None] * Cy[:, None, :] * h
+    S[:, :nx, 2 * nx] = Br * h
+    S[:, nx:2 * nx, nx:2 * nx] = A * h
+    S[:, nx:2 * nx, 2 * nx] = Br * h
+    E2 = expm_batch(S)
+    E11 = np.ascontiguousarray(E2[:, :nx, :nx].transpose(1, 2, 0))
+    E12 = np.ascontiguousarray(E2[:, :nx, nx:2 * nx].transpose(1, 2, 0))
+    e1 = np.ascontiguousarray(E2[:, :nx, 2 * nx].T) * r
+    Ot = np.ascontiguousarray(O.transpose(1, 2, 0))
+    X_first = np.zeros((m0 + 1, nx, Bn))      # the states of the first delay interval
+    z = np.zeros((nx + 4, Bn))
+    for k in range(nt - 1):
+        if m0 <= k < 2 * m0:
+            x = (np.einsum("ijb,jb->ib", E11, z[:nx])
+                 + np.einsum("ijb,jb->ib", E12, X_first[k - m0]) + e1)
+            out = np.concatenate([x, np.einsum("ijb,jb->ib", Ot, x)])
+        else:
+            z[nx:] = H[k:k + 2].reshape(4, Bn)     # y_p at grid k - m0 and k - m0 + 1
+            if k + 1 == m0:
+                z[nx + 3] = 0.0                    # left limit of y_p' at t = 0
+            out = np.einsum("ijb,jb->ib", W, z) + off
+        z[:nx] = out[:nx]
+        if k + 1 <= m0:
+            X_first[k + 1] = out[:nx]
+        v1 = H[k + 1, 0]
+        H[k + 1 + m0, 0] = out[nx]
+        H[k + 1 + m0, 1] = h * (out[nx + 1] + cybr * (r - v1))
+        u[k + 1] = out[nx + 2] + Dc * (r - v1)
+    y = H[:nt, 0].T                            # y(t_k) = y_p(t_k - T)
+    return LoopResponses(t, y.reshape(nC, nP, nt), u.T.reshape(nC, nP, nt), h, m0,
+                         "exact discretization of the loop's rational part; the delayed output "
+                         "by cubic Hermite interpolation (whole-step delays, fourth order)")
+
+
+_HERMITE = np.array([[1.0, 0.0, 0.0, 0.0],
+                     [0.0, 1.0, 0.0, 0.0],
+                     [-3.0, -2.0, 3.0, -1.0],
+                     [2.0, 1.0, -2.0, 1.0]])
+
+
+def _simulate_no_delay(plant_num, plant_den, ctrl_num, ctrl_den, t_final, dt, r):
+    A, Bv, Br, Cy, Cu, Dc = _loop_matrices(plant_num, plant_den, ctrl_num, ctrl_den)
+    Acl = A + Bv[:, :, None] * Cy[:, None, :]
+    Bn, nx = Cy.shape
+    M = np.zeros((Bn, nx + 1, nx + 1))
+    M[:, :nx, :nx] = Acl * dt
+    M[:, :nx, nx] = Br * r * dt
+    E = expm_batch(M)
+    Phi, g = E[:, :nx, :nx], E[:, :nx, nx]
+    nt = int(np.floor(t_final / dt + 1e-9)) + 1
+    X = np.zeros((Bn, nx))
+    y = np.zeros((Bn, nt))
+    u = np.zeros((Bn, nt))
+    u[:, 0] = Dc * r
+    for k in range(nt - 1):
+        X = np.einsum("bij,bj->bi", Phi, X) + g
+        y[:, k + 1] = np.einsum("bi,bi->b", Cy, X)
+        u[:, k + 1] = np.einsum("bi,bi->b", Cu, X) + Dc * (r - y[:, k + 1])
+    nC, nP = np.atleast_2d(ctrl_num).shape[0], np.atleast_2d(plant_num).shape[0]
+    t = np.arange(nt) * dt
+    return LoopResponses(t, y.reshape(nC, nP, nt), u.reshape(nC, nP, nt), dt, None,
+                         "exact (no delay: the loop is one LTI system with constant input)")

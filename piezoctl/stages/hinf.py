@@ -1,0 +1,109 @@
+"""Full-order H-infinity comparison: ``augw(G_pade, W1, W2)`` and ``hinfsyn`` (python-control).
+
+MATLAB's ``augw(G, W1, [], [])`` has no control weight, so D12 = 0, which SLICOT's SB10AD rejects
+(and which can make the call hang): piezoctl adds a small constant control weight W2 and reports
+it (methods notes section 7). python-control's ``hinfsyn`` returns the controller at the
+bisection's gamma, practically gamma_opt, where the central controller is badly conditioned
+(poles near -1e10 and unstable pairs seen); like MATLAB (whose default gamma tolerance is 1 %),
+piezoctl then synthesizes the suboptimal central controller at ``(1 + relax) * gamma_opt`` with
+SLICOT SB10AD (job 4) and reports both numbers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from piezoctl.errors import InputError, NumericalError, clip, show
+from piezoctl.lti.system import DelayTF, weight_problem
+
+
+def hinf_problem(G: DelayTF, W1: DelayTF) -> str | None:
+    """Why ``augw(G, W1, W2)`` + ``hinfsyn`` cannot be solved, or None; checked before the
+    synthesis because SLICOT then fails late or does not finish: W1 must be a stable rational
+    weight (its state is not observed by the controller, so an unstable or marginal W1 is not
+    detectable), and G must have no pole on the imaginary axis (the exogenous input does not
+    reach the plant's states, so such a pole makes the Riccati equations unsolvable)."""
+    why = weight_problem(W1, "W1")
+    if why:
+        return why
+    p = G.poles()
+    axis = p[np.abs(p.real) <= 1e-9 * np.maximum(1.0, np.abs(p))]
+    if axis.size:
+        return (f"the central plant has a pole on the imaginary axis (s = "
+                f"{show(complex(axis[0]))}), which the mixed-sensitivity H-infinity problem "
+                f"cannot handle; set hinf.enabled: false, or give the plant some damping")
+    return None
+
+
+@dataclass(frozen=True)
+class HinfResult:
+    gamma: float
+    gamma_opt: float
+    gamma_relax: float
+    order: int
+    poles: list
+    zeros: list
+    gain: float
+    controller: str
+    control_weight: float
+    pade_order: int
+    closed_loop_stable_pade: bool
+    note: str
+
+    def to_dict(self) -> dict:
+        d = dict(self.__dict__)
+        d["poles"] = [{"re": float(p.real), "im": float(p.imag)} for p in self.poles]
+        d["zeros"] = [{"re": float(z.real), "im": float(z.imag)} for z in self.zeros]
+        return d
+
+
+def design_hinf(G: DelayTF, W1: DelayTF, *, pade_order: int = 2, control_weight: float = 1e-3,
+                gamma_relax: float = 0.01) -> tuple[HinfResult, "object"]:
+    """Mixed-sensitivity H-infinity controller for the Pade model of ``G`` with weight W1.
+
+    Returns (result, K) with K a ``control.StateSpace``.
+    """
+    import warnings
+
+    import control
+    from slycot import sb10ad
+    from slycot.exceptions import SlycotError
+
+    if not (np.isfinite(control_weight) and control_weight > 0):
+        raise InputError("hinf.control_weight must be > 0 (D12 must have full rank)")
+    why = hinf_problem(G, W1)
+    if why:
+        raise InputError(f"hinf: {why}")
+    Gp = G.pade(pade_order) if G.delay > 0 else G
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)  # augw uses the deprecated connect()
+            P = control.augw(control.ss(Gp.to_control()), control.tf(W1.num, W1.den),
+                             control.tf([control_weight], [1.0]))
+        _, _, gam_opt, _ = control.hinfsyn(P, 1, 1)
+        gam = float(gam_opt) * (1.0 + gamma_relax)
+        if not np.isfinite(gam):
+            raise ArithmeticError(f"gamma_opt = {gam_opt}")
+        n, m, p = P.nstates, P.ninputs, P.noutputs
+        out = sb10ad(n, m, p, 1, 1, gam, P.A, P.B, P.C, P.D, job=4)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError, SlycotError) as exc:
+        raise NumericalError(f"hinf: the H-infinity synthesis failed for this plant and weight "
+                             f"({type(exc).__name__}: {clip(str(exc), 200)})") from None
+    K = control.ss(out[1], out[2], out[3], out[4])
+    Kt = control.tf(K)
+    num, den = np.asarray(Kt.num[0][0], float), np.asarray(Kt.den[0][0], float)
+    Kd = DelayTF(num, den)
+    poles, zeros = np.sort_complex(Kd.poles()), np.sort_complex(Kd.zeros())
+    char = np.polyadd(np.polymul(Gp.den, Kd.den), np.polymul(Gp.num, Kd.num))
+    cl_stable = bool(np.all(np.roots(char).real < 0))
+    note = (f"augw(G_pade{pade_order}, W1, W2 = {control_weight:g}) (W2 added so that D12 has "
+            f"full rank); gamma_opt from hinfsyn, controller synthesized at "
+            f"(1 + {gamma_relax:g}) gamma_opt with SLICOT SB10AD")
+    return HinfResult(gamma=gam, gamma_opt=float(gam_opt), gamma_relax=gamma_relax,
+                      order=int(K.nstates), poles=list(poles), zeros=list(zeros),
+                      gain=float(Kd.num[0]),
+                      controller=str(Kd), control_weight=control_weight,
+                      pade_order=pade_order, closed_loop_stable_pade=cl_stable,
+                      note=note), K

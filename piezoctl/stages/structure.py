@@ -1,0 +1,116 @@
+"""Model structure of Section 3.1: ``(b1 s + b0) e^{-t0 s} / (s^2 + a1 s + a0)`` and its
+generalizations ``num(s) e^{-t0 s} / den(s)``, with fixed zeros (eq. 10's ``k (s + 39850)``) and
+parameters held at given values.
+
+The numerator is linear in its free coefficients and the denominator monic, so the model is
+``num = sum_j c_j basis_j(s)`` (``basis_j = s^j prod (s + z)``) over ``den = s^n + sum a_j s^j``:
+the fit uses the linearity (variable projection for starting points, exact numerator
+sensitivities) and the determinacy report names derived quantities in these terms (static gain
+``num(0)/den(0)``, effective delay ``t0 - b1/b0``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from piezoctl.errors import InputError
+
+
+@dataclass(frozen=True)
+class Structure:
+    """``num(s) e^{-t0 s} / den(s)`` with a monic denominator.
+
+    ``num = free(s) * prod(s + z)`` over the fixed ``zeros`` (e.g. ``(39850,)`` for eq. 10); the
+    free polynomial has coefficients ``b{j}`` (or ``k`` when it is a constant), the denominator
+    ``a{j}``; ``fixed`` pins any parameter (including ``t0``) to a value.
+    """
+
+    num_order: int = 1
+    den_order: int = 2
+    zeros: tuple = ()
+    fixed: dict = field(default_factory=dict)
+    delay: bool = True
+    offset: bool = True
+
+    def __post_init__(self):
+        if self.den_order < 1 or self.num_order < 0 or self.num_order > self.den_order:
+            raise InputError("identify: need 0 <= num_order <= den_order and den_order >= 1")
+        if len(self.zeros) > self.num_order:
+            raise InputError("identify: more fixed zeros than the numerator order")
+        unknown = [k for k in self.fixed if k not in self.all_names]
+        if unknown:
+            raise InputError(f"identify: cannot fix {', '.join(unknown)}: parameters are "
+                             f"{', '.join(self.all_names)}")
+
+    @property
+    def free_degree(self) -> int:
+        return self.num_order - len(self.zeros)
+
+    @property
+    def num_names(self) -> list[str]:
+        d = self.free_degree
+        return ["k"] if d == 0 and self.zeros else [f"b{j}" for j in range(d, -1, -1)]
+
+    @property
+    def den_names(self) -> list[str]:
+        return [f"a{j}" for j in range(self.den_order - 1, -1, -1)]
+
+    @property
+    def all_names(self) -> list[str]:
+        return self.num_names + self.den_names + ["t0", "y0"]
+
+    @property
+    def names(self) -> list[str]:
+        """The free (estimated) parameters; ``y0`` is a constant output offset (the residual
+        operating-point offset of the measurement)."""
+        return [n for n in self.all_names if n not in self.fixed
+                and (n != "t0" or self.delay) and (n != "y0" or self.offset)]
+
+    def full(self, theta) -> dict:
+        vals = dict(zip(self.names, map(float, theta)))
+        for n in self.all_names:
+            if n not in vals:
+                vals[n] = float(self.fixed.get(n, 0.0))
+        return vals
+
+    def num_basis(self) -> np.ndarray:
+        """(len(num_names), num_order + 1): the numerator polynomial of each coefficient."""
+        d = self.free_degree
+        rows = []
+        for j in range(d, -1, -1):
+            p = np.zeros(d + 1)
+            p[d - j] = 1.0
+            for z in self.zeros:
+                p = np.polymul(p, [1.0, float(z)])
+            rows.append(p)
+        return np.array(rows)
+
+    def polys(self, vals: dict) -> tuple[np.ndarray, np.ndarray, float]:
+        c = np.array([vals[n] for n in self.num_names])
+        num = c @ self.num_basis()
+        den = np.concatenate([[1.0], [vals[n] for n in self.den_names]])
+        return num, den, vals["t0"]
+
+    def expression(self, vals: dict) -> str:
+        from piezoctl.lti.system import DelayTF
+
+        num, den, t0 = self.polys(vals)
+        return str(DelayTF(num, den, max(t0, 0.0)))
+
+    def describe(self) -> str:
+        nz = "".join(f"(s+{z:g})" for z in self.zeros)
+        free = " + ".join(f"{n} s^{j}" if j > 1 else (f"{n} s" if j == 1 else n)
+                          for n, j in zip(self.num_names, range(self.free_degree, -1, -1)))
+        den = " + ".join(["s^%d" % self.den_order] + [
+            (f"{n} s^{j}" if j > 1 else (f"{n} s" if j == 1 else n))
+            for n, j in zip(self.den_names, range(self.den_order - 1, -1, -1))])
+        return f"({free}){nz} e^(-t0 s) / ({den})"
+
+    # --- derived quantities --------------------------------------------------------------
+    def has_free_zero(self) -> bool:
+        """b1 and b0 both free: the zero -b0/b1 trades against the delay (a step at a finite
+        rate cannot tell (1 + tau s) from e^{tau s}: both add the same low-frequency lag)."""
+        return (self.free_degree >= 1 and not self.zeros and {"b1", "b0"} <= set(self.names)
+                and "t0" in self.names)

@@ -1,0 +1,250 @@
+"""Verification over the uncertain family: step responses (delay exact, whole time axis) and b.
+
+For a PID the loop is u = F K e (the shaping filter in series with the PID, as in the paper; u
+is the amplifier voltage); for the H-infinity design u = K e. Plants: the central plant, every
+vertex, a grid of the box, seeded random plants and the worst plants the design stage found.
+The responses come from :mod:`piezoctl.lti.loopsim` (the step halved until two steps agree) and are
+judged over the whole time axis (:mod:`piezoctl.lti.stepfigures`): where the modal envelope at the
+window's end does not yet keep the response inside the settling band, the window is extended
+until it does (up to ``horizon``), so a settling time is never read off a fixed window. Per plant:
+settling time, overshoot, the exact final-value error, the residual after the required settling
+time, the time to settle within the steady-state accuracy, peak control, the least-damped
+closed-loop mode, and b(G_theta F, K) with exact closed-loop stability (the robustness claim
+checked plant by plant, not only through the nu-gap inequality).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from piezoctl.lti.margins import stability_margin
+from piezoctl.io.problem import Problem
+from piezoctl.lti.stepfigures import StepFigures, step_figures
+from piezoctl.lti.system import DelayTF
+from piezoctl.stages.timedesign import Requirements
+
+
+def to_statespace(G: DelayTF):
+    """Rational DelayTF -> control.StateSpace (checked against the transfer function)."""
+    import control
+
+    if G.delay:
+        raise ValueError("controller with a delay")
+    S = control.tf2ss(control.tf(G.num, G.den))
+    w = np.logspace(-1, 7, 50)
+    ref = G.freqresp(w)
+    got = np.squeeze(S(1j * w))
+    err = np.max(np.abs(got - ref) / np.maximum(np.abs(ref), 1e-300))
+    if err > 1e-6:  # pragma: no cover - guards against an ill-conditioned realization
+        raise ArithmeticError(f"state-space realization of {G} is inaccurate ({err:.2g})")
+    return S
+
+
+def as_rational(K) -> DelayTF:
+    """A controller as a rational DelayTF (from a DelayTF or a control.StateSpace/TF)."""
+    if isinstance(K, DelayTF):
+        return K
+    import control
+
+    Kt = control.tf(K)
+    return DelayTF(np.asarray(Kt.num[0][0], float), np.asarray(Kt.den[0][0], float))
+
+
+def verification_plants(problem: Problem, n_random: int, seed: int, grid: int = 0,
+                        extra: list | None = None) -> tuple[np.ndarray, list]:
+    """The central plant, the vertices, a ``grid``^n grid, random plants and ``extra`` (name,
+    theta) pairs (e.g. the worst plants found by a design stage), without duplicates."""
+    box = problem.box
+    rows = [problem.central[None, :], box.vertices()]
+    labels = ["central"] + [f"vertex{i + 1}" for i in range(2 ** len(box.names))]
+    if grid >= 3:
+        G = box.grid(grid)
+        rows.append(G)
+        labels += [f"grid{i + 1}" for i in range(len(G))]
+    R = box.sample(n_random, np.random.default_rng(seed)) if n_random else np.zeros(
+        (0, len(box.names)))
+    rows.append(R)
+    labels += [f"random{i + 1}" for i in range(len(R))]
+    for name, th in extra or []:
+        rows.append(np.asarray(th, float)[None, :])
+        labels.append(name)
+    thetas = np.vstack(rows)
+    keep, seen = [], []
+    for i, th in enumerate(thetas):
+        if not any(np.allclose(th, s, rtol=1e-12, atol=0) for s in seen):
+            keep.append(i)
+            seen.append(th)
+    return thetas[keep], [labels[i] for i in keep]
+
+
+@dataclass
+class DesignVerification:
+    name: str
+    labels: list
+    thetas: list
+    settling_time: list
+    settling_determined: list
+    overshoot: list
+    steady_state_error: list
+    residual: list
+    accuracy_settling_time: list
+    peak_control: list
+    b: list
+    stable: list
+    nominal: dict
+    worst_settling_time: float
+    worst_overshoot: float
+    worst_steady_state_error: float
+    worst_residual: float
+    worst_accuracy_settling_time: float
+    accuracy_settling_determined: bool
+    worst_peak_control: float
+    worst_plants: dict
+    least_damped: dict
+    min_b: float
+    all_stable: bool
+    passes: dict
+    meets_spec: bool
+    settling_band: float
+    delay_exact: bool
+    simulation: dict
+    t: np.ndarray = field(repr=False, default=None)
+    y: np.ndarray = field(repr=False, default=None)
+    u: np.ndarray = field(repr=False, default=None)
+    y_nominal: np.ndarray = field(repr=False, default=None)
+
+    def to_dict(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k not in ("t", "y", "u",
+                                                                     "y_nominal")}
+
+
+def _figures(num, den, delay, C: DelayTF, req: Requirements, t_final: float, dt: float,
+             tol: float, max_halvings: int = 5) -> tuple[StepFigures, dict]:
+    """Step figures with the step halved until the responses at h and h/2 agree within tol."""
+    kw = dict(band=req.band, t_residual=req.settling_time, pade_order=10, keep=True,
+              fine_band=req.steady_state_error)
+    prev = step_figures(num, den, delay, C.num, C.den, t_window=t_final, dt=dt, **kw)
+    diff = np.inf
+    h = dt
+    for k in range(1, max_halvings + 1):
+        h = dt / 2 ** k
+        cur = step_figures(num, den, delay, C.num, C.den, t_window=t_final, dt=h, **kw)
+        stable = cur.spectral_abscissa[0] < 0   # a diverging response never converges
+        diff = max([_difference(c, p, stable[idx]) for (idx, c), (_, p) in
+                    zip(cur.responses, prev.responses)] + [0.0])
+        prev = cur
+        if diff <= tol:
+            return cur, {"dt": cur.responses[0][1].h, "difference": diff, "converged": True,
+                         "halvings": k}
+    return prev, {"dt": prev.responses[0][1].h, "difference": diff, "converged": False,
+                  "halvings": max_halvings}
+
+
+def _difference(fine, coarse, rows) -> float:
+    """max |y_h/2 - y_h| on the grid of h (every other sample of the finer response), over the
+    plants ``rows`` (a boolean mask; the stable loops)."""
+    if not np.any(rows):
+        return 0.0
+    a = fine.y[0, rows, ::2]
+    n = min(a.shape[-1], coarse.y.shape[-1])
+    return float(np.max(np.abs(a[:, :n] - coarse.y[0, rows, :n])))
+
+
+def verify_design(name: str, problem: Problem, K, *, F: DelayTF | None, nominal: DelayTF,
+                  thetas: np.ndarray, labels: list, perf, t_final: float, dt: float,
+                  horizon: float = 2.0, tol: float = 5e-4) -> DesignVerification:
+    """Simulate and check one controller over the verification plants.
+
+    ``K`` is a rational DelayTF or a control.StateSpace; ``F`` (optional) is applied in series
+    (u = F K e). ``nominal`` is simulated with K alone (it already contains the shaping).
+    """
+    req = perf if isinstance(perf, Requirements) else Requirements.from_spec(perf)
+    K_tf = as_rational(K)
+    C = K_tf * F if F is not None else K_tf
+    r = problem.family.batch(thetas)
+    fig, acc = _figures(r.num, r.den, r.delay, C, req, t_final, dt, tol)
+    horizon_used = t_final
+    if not np.all(fig.settling_determined):
+        need = fig.settling_time[~fig.settling_determined]
+        target = float(np.max(need)) if np.all(np.isfinite(need)) else np.inf
+        horizon_used = min(max(1.2 * target, 2 * t_final), horizon)
+        if horizon_used > t_final:
+            fig = step_figures(r.num, r.den, r.delay, C.num, C.den, band=req.band,
+                               t_window=horizon_used, dt=acc["dt"],
+                               t_residual=req.settling_time, pade_order=10, keep=True,
+                               fine_band=req.steady_state_error)
+    nfig, nacc = _figures(nominal.num[None], nominal.den[None], [nominal.delay], K_tf, req,
+                          t_final, dt, tol)
+    t, y, u = _assemble(fig, len(thetas), t_final, dt)
+    _, yn, _ = _assemble(nfig, 1, t_final, dt)
+    bs, stables = [], []
+    for th in thetas:
+        G = problem.family.member(th)
+        m = stability_margin(G * F if F is not None else G, K_tf)
+        bs.append(m.b)
+        stables.append(m.stable)
+    ts, os_ = fig.settling_time[0], fig.overshoot[0]
+    sse, res = fig.final_error[0], fig.residual[0]
+    acc_ts, peak = fig.fine_settling_time[0], fig.peak_control[0]
+    ld = {k: v[0] for k, v in fig.least_damped().items()}
+    zeta = np.where(np.isfinite(ld["damping"]), ld["damping"], np.inf)
+    j = int(np.argmin(zeta))
+    least = {k: float(v[j]) for k, v in ld.items()}
+    least.update({"plant": labels[j], "theta": problem.box.as_dict(thetas[j]),
+                  "envelope_at_settling_time": float(fig.envelope(req.settling_time)[0, j])})
+
+    def worst_of(vals):
+        i = int(np.argmax(vals))
+        return {"value": float(vals[i]), "plant": labels[i],
+                "theta": problem.box.as_dict(thetas[i])}
+
+    worst = {"settling_time": worst_of(ts), "overshoot": worst_of(os_),
+             "residual": worst_of(res), "accuracy_settling_time": worst_of(acc_ts),
+             "peak_control": worst_of(peak)}
+    all_stable = bool(all(stables))
+    passes = {"settling_time": float(ts.max()) <= req.settling_time,
+              "overshoot": float(os_.max()) <= req.max_overshoot,
+              "steady_state_error": float(sse.max()) <= req.steady_state_error,
+              "robust_stability": all_stable}
+    if req.max_residual is not None:
+        passes["residual"] = float(res.max()) <= req.max_residual
+    nominal_d = {"settling_time": float(nfig.settling_time[0, 0]),
+                 "overshoot": float(nfig.overshoot[0, 0]),
+                 "steady_state_error": float(nfig.final_error[0, 0]),
+                 "peak_control": float(nfig.peak_control[0, 0])}
+    return DesignVerification(
+        name=name, labels=list(labels), thetas=[list(map(float, t)) for t in thetas],
+        settling_time=ts.tolist(), settling_determined=fig.settling_determined[0].tolist(),
+        overshoot=os_.tolist(), steady_state_error=sse.tolist(), residual=res.tolist(),
+        accuracy_settling_time=acc_ts.tolist(), peak_control=peak.tolist(), b=bs,
+        stable=stables, nominal=nominal_d, worst_settling_time=float(ts.max()),
+        worst_overshoot=float(os_.max()), worst_steady_state_error=float(sse.max()),
+        worst_residual=float(res.max()), worst_accuracy_settling_time=float(acc_ts.max()),
+        accuracy_settling_determined=bool(fig.fine_settling_determined[0].all()),
+        worst_peak_control=float(peak.max()), worst_plants=worst, least_damped=least,
+        min_b=float(min(bs)), all_stable=all_stable, passes=passes,
+        meets_spec=bool(all(passes.values())), settling_band=req.band, delay_exact=True,
+        simulation={"family": acc, "nominal": nacc, "horizon": horizon_used,
+                    "accuracy_band": req.steady_state_error, "residual_after":
+                    req.settling_time,
+                    "scheme": "exact discretization of the loop's rational part, delayed output "
+                              "by cubic Hermite interpolation (whole-step delay); step halved "
+                              "until two steps agree; after the window, the closed-loop modal "
+                              "envelope (roots polished on the exact delay) bounds the response"},
+        t=t, y=y, u=u, y_nominal=yn[0])
+
+
+def _assemble(fig: StepFigures, nP: int, t_final: float, dt: float):
+    """Responses of controller 0 on every plant resampled on a common output grid of step dt
+    (the groups of different delays have different simulation steps)."""
+    t = np.arange(int(np.floor(t_final / dt + 1e-9)) + 1) * dt
+    y = np.zeros((nP, t.size))
+    u = np.zeros((nP, t.size))
+    for idx, R in fig.responses:
+        keep = R.t <= t_final + 1e-12
+        for row, j in enumerate(idx):
+            y[j] = np.interp(t, R.t[keep], R.y[0, row, keep])
+            u[j] = np.interp(t, R.t[keep], R.u[0, row, keep])
+    return t, y, u
