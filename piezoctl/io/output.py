@@ -85,6 +85,31 @@ def _check_confined(path: Path):
         raise OutputError(f"{path}: refusing to write outside the output folder {root}")
 
 
+@contextlib.contextmanager
+def atomic_path(path: str | Path):
+    """A temporary name beside ``path`` for a writer that wants a file name (matplotlib's
+    savefig): moved onto ``path`` when the block succeeds, removed when it fails; an OSError
+    (disk full, no permission) becomes an :class:`~piezoctl.errors.OutputError` naming the
+    file. Confined and interruptible like :func:`atomic_write_text`."""
+    from piezoctl.io.boundary import check_interrupted
+
+    check_interrupted()
+    path = Path(path)
+    _check_confined(path)
+    tmp = path.parent / f".{path.stem}.tmp{path.suffix}"
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException as exc:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        if isinstance(exc, OSError):
+            raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
+        raise
+
+
 def atomic_write_text(path: str | Path, text: str) -> Path:
     """Write ``text`` to ``path`` atomically: temporary file in the same folder, fsync, replace.
 

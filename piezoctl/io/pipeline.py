@@ -659,25 +659,25 @@ def combine(ctx: Context, docs: dict) -> dict:
         from piezoctl.stages.implement import summary
 
         res["implementation"], ok, why = summary(docs["implement"])
-        if not ok:
-            res["meets_spec_reason"] = ("; ".join([res["meets_spec_reason"], why])
-                                        if not res["meets_spec"] else why)
-            res["meets_spec"] = False
-        elif res["meets_spec"]:
-            res["meets_spec_reason"] += "; " + why
+        _join_verdict(res, ok, why)
     res["simulate"] = None
     if "simulate" in docs:  # issue 10: joins meets_spec only with simulate.gate: true
         from piezoctl.stages.scenarios import summary as simulate_summary
 
         res["simulate"], ok, why = simulate_summary(docs["simulate"])
         if res["simulate"]["gate"]:
-            if not ok:
-                res["meets_spec_reason"] = ("; ".join([res["meets_spec_reason"], why])
-                                            if not res["meets_spec"] else why)
-                res["meets_spec"] = False
-            elif res["meets_spec"]:
-                res["meets_spec_reason"] += "; " + why
+            _join_verdict(res, ok, why)
     return res
+
+
+def _join_verdict(res: dict, ok: bool, why: str):
+    """A further stage's verdict joins meets_spec and its reason in words."""
+    if not ok:
+        res["meets_spec_reason"] = (why if res["meets_spec"] else
+                                    "; ".join([res["meets_spec_reason"], why]))
+        res["meets_spec"] = False
+    elif res["meets_spec"]:
+        res["meets_spec_reason"] += "; " + why
 
 
 def write_tables(ctx: Context, docs: dict) -> list[Path]:

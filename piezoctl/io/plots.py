@@ -24,28 +24,17 @@ def _plt():
 
 
 def _save(fig, out: Path, stem: str) -> list[Path]:
-    """PNG and SVG, each written to a temporary file and moved into place; a failed write
-    (disk full) leaves no temporary file and is reported with the file's name. The layout is
-    fixed once (tight_layout) instead of per file (bbox_inches="tight" draws every figure
-    twice)."""
-    from piezoctl.errors import OutputError
+    """PNG and SVG, each written atomically (:func:`piezoctl.io.output.atomic_path`: a failed
+    write leaves no temporary file and is reported with the file's name). The layout is fixed
+    once (tight_layout) instead of per file (bbox_inches="tight" draws every figure twice)."""
+    from piezoctl.io.output import atomic_path
 
     files = []
     fig.tight_layout()
     for ext in ("png", "svg"):
         path = out / f"{stem}.{ext}"
-        tmp = out / f".{stem}.tmp.{ext}"
-        try:
-            fig.savefig(tmp, dpi=110)
-            os.replace(tmp, path)
-        except BaseException as exc:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            if isinstance(exc, OSError):
-                raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
-            raise
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=110, format=ext)
         files.append(path)
     return files
 

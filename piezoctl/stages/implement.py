@@ -94,12 +94,10 @@ def implemented_designs(ctx) -> list[Design]:
 
 
 def as_delaytf(K) -> DelayTF:
-    if isinstance(K, DelayTF):
-        return K
-    import control
+    """A controller as a rational DelayTF (:func:`piezoctl.stages.verify.as_rational`)."""
+    from piezoctl.stages.verify import as_rational
 
-    Kt = control.tf(K)
-    return DelayTF(np.asarray(Kt.num[0][0], float), np.asarray(Kt.den[0][0], float))
+    return as_rational(K)
 
 
 # --- checks ----------------------------------------------------------------------------------
