@@ -18,23 +18,27 @@ def _plt():
     import matplotlib
 
     matplotlib.use("Agg", force=True)
+    # SVG text as text (not glyph outlines): smaller files, written about twice as fast
+    matplotlib.rcParams["svg.fonttype"] = "none"
     import matplotlib.pyplot as plt
 
     return plt
 
 
-def _save(fig, out: Path, stem: str) -> list[Path]:
+def _save(fig, out: Path, stem: str, layout: bool = True) -> list[Path]:
     """PNG and SVG, each written atomically (:func:`piezoctl.io.output.atomic_path`: a failed
     write leaves no temporary file and is reported with the file's name). The layout is fixed
-    once (tight_layout) instead of per file (bbox_inches="tight" draws every figure twice)."""
+    once (tight_layout; ``layout=False`` for a figure with its own layout engine) instead of per
+    file (bbox_inches="tight" draws every figure twice)."""
     from piezoctl.io.output import atomic_path
 
     files = []
-    fig.tight_layout()
+    if layout:
+        fig.tight_layout()
     for ext in ("png", "svg"):
         path = out / f"{stem}.{ext}"
         with atomic_path(path) as tmp:
-            fig.savefig(tmp, dpi=110, format=ext)
+            fig.savefig(tmp, dpi=100, format=ext)
         files.append(path)
     return files
 
@@ -49,8 +53,13 @@ def write_plots(ctx, docs: dict) -> list[Path]:
         t_ms = v.t * 1e3
         axes[0].plot(t_ms, v.y_nominal, color="k")
         axes[0].set_title(f"{name}: nominal")
-        for yi in v.y:
-            axes[1].plot(t_ms, yi, lw=0.8, alpha=0.7)
+        # the family as one collection (one artist for all plants: drawn much faster)
+        from matplotlib.collections import LineCollection
+
+        axes[1].add_collection(LineCollection([np.column_stack([t_ms, yi]) for yi in v.y],
+                                              colors=[f"C{i % 10}" for i in range(len(v.y))],
+                                              linewidths=0.8, alpha=0.7))
+        axes[1].autoscale_view()
         axes[1].set_title(f"{name}: family ({len(v.y)} plants), worst settling "
                           f"{v.worst_settling_time * 1e3:.2f} ms")
         for ax in axes:

@@ -412,8 +412,10 @@ def implement_designs(problem, designs: list[Design], impl, perf, thetas, labels
             if r == impl.sample_rate:
                 f = figs[d.name]
             else:
+                # the sweep's other rates: the loop's figures (the discrete nu-gap argument is
+                # reported at the board's rate)
                 f = sampled_figures(controller_for(d, impl, r), problem, thetas, impl, perf,
-                                    t_final, dt_out, _nominal(d, impl, r))
+                                    t_final, dt_out)
             rows.append(f.to_dict(per_plant=False))
             done += 1
             if progress:

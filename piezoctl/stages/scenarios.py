@@ -871,18 +871,11 @@ def _decimate(n: int, most: int = 2500) -> slice:
 
 
 def _save(fig, out, stem: str) -> list:
-    """PNG and SVG written atomically like :func:`piezoctl.io.plots._save`, in one draw each (the
-    figures use constrained layout, so no tight-bbox pass)."""
-    import os
+    """PNG and SVG through :func:`piezoctl.io.plots._save` (the figures use constrained layout,
+    so no tight-layout pass)."""
+    from piezoctl.io.plots import _save as save
 
-    files = []
-    for ext in ("png", "svg"):
-        path = out / f"{stem}.{ext}"
-        tmp = out / f".{stem}.tmp.{ext}"
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
-        files.append(path)
-    return files
+    return save(fig, out, stem, layout=False)
 
 
 def plot_simulation(ctx, res: SimulationResult) -> list:
