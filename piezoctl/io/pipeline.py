@@ -584,16 +584,25 @@ def _run_design(ctx: Context) -> tuple[dict, int]:
         docs["verify"] = stage_verify(ctx)
         if s.implementation is not None:
             docs["implement"] = stage_implement(ctx)
+            # the deployable controller: the primary design's sections, C99 header and
+            # reference vectors (`piezoctl export` writes every design)
+            from piezoctl.stages.implement import PRIMARY_DESIGN
+
+            exported["doc"] = stage_export(ctx, designs=[PRIMARY_DESIGN])
         if s.simulate is not None:  # issue 10: the nonlinear actuator in closed loop
             docs["simulate"] = stage_simulate(ctx, in_design=True)
 
+    exported: dict = {}
     _with_progress(ctx, all_stages)
     files = [ctx.out / ARTIFACT[k] for k in docs] + ctx.extra_files + write_tables(ctx, docs)
+    files = list(dict.fromkeys(files))
     if ctx.do_plots:
         from piezoctl.io.plots import write_plots
 
         files += write_plots(ctx, docs)
     res = combine(ctx, docs)
+    if exported and res.get("implementation"):
+        res["implementation"]["export"] = exported["doc"]["files"]
     res["files"] = sorted(str(f.relative_to(ctx.out)) for f in files) + ["results.json"]
     atomic_write_json(final, res)
     ctx.log(f"results written to {ctx.out}/ (results.json and {len(files)} other files); "
