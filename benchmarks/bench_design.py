@@ -7,8 +7,8 @@ supremum on a dense log grid (20,000 points, 1 to 1e6 rad/s; plant responses pre
 no winding test, which only makes the reference cheaper). Both optima are then judged by the same
 full worst-case search over the box (piezoctl.worst_case_nugap: vertices + HKA, refined).
 
-Goals: whole design < 30 s on 2 cores; shaping >= 20x faster than the reference with an optimum
-at least as good. Run: python benchmarks/bench_design.py
+Goals: whole design (the quick start, with its figures) < 30 s on 2 cores; shaping >= 20x
+faster than the reference with an optimum at least as good. Run: python benchmarks/bench_design.py
 """
 
 import subprocess
@@ -36,11 +36,11 @@ def stage_times(spec: str) -> dict:
     return times, ctx
 
 
-def cli_time(spec: str) -> float:
+def cli_time(spec: str, plots: bool = False) -> float:
     out = tempfile.mkdtemp(prefix="bench-cli-")
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "piezoctl", "design", spec, "--no-plots", "--out",
-                    out], capture_output=True, check=False)
+    subprocess.run([sys.executable, "-m", "piezoctl", "design", spec, "--out", out]
+                   + ([] if plots else ["--no-plots"]), capture_output=True, check=False)
     return time.perf_counter() - t0
 
 
@@ -71,8 +71,9 @@ def main():
     for k, v in times.items():
         print(f"  {k:7s} {v:7.2f} s")
     print(f"  total   {total:7.2f} s")
-    print(f"`piezoctl design {spec} --no-plots` wall time: {cli_time(spec):.2f} s "
-          f"(goal < 30 s)")
+    print(f"`piezoctl design {spec} --no-plots` wall time: {cli_time(spec):.2f} s")
+    print(f"`piezoctl design {spec}` (the quick start, figures drawn by the second process) "
+          f"wall time: {cli_time(spec, plots=True):.2f} s (goal < 30 s)")
     sh = pipeline.read_artifact(ctx, "shape")
     tref, xref, fref, nfev = reference_shaping(ctx)
     p = ctx.problem

@@ -153,9 +153,9 @@ def atomic_write_json(path, obj) -> Path:
 def atomic_write_csv(path, header: list[str], columns: list[np.ndarray]) -> Path:
     cols = [np.asarray(c, float).ravel() for c in columns]
     n = max(len(c) for c in cols) if cols else 0
-    lines = [",".join(header)]
-    for i in range(n):
-        lines.append(",".join(repr(float(c[i])) if i < len(c) else "" for c in cols))
+    # repr of a python float: the shortest text that reads back to the same double
+    cells = [list(map(repr, c.tolist())) + [""] * (n - len(c)) for c in cols]
+    lines = [",".join(header)] + list(map(",".join, zip(*cells)))
     return atomic_write_text(path, "\n".join(lines) + "\n")
 
 

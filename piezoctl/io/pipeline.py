@@ -127,10 +127,13 @@ def running(ctx: Context):
     concurrent run into it, and every write confined to it; the lock is released at the end."""
     from piezoctl.io.outdir import OutputDir
     from piezoctl.io.output import confined
+    from piezoctl.io.plots import figure_writer
 
     ctx.outdir = OutputDir.open(ctx.out, ctx.out_label or f"--out {ctx.out}")
     try:
-        with confined(ctx.out):
+        # figures are written by a second process while the run computes, all before the
+        # lock is released (piezoctl.io.plots.figure_writer)
+        with confined(ctx.out), figure_writer():
             yield ctx
     finally:
         ctx.close()
@@ -582,6 +585,13 @@ def _run_design(ctx: Context) -> tuple[dict, int]:
         if s.hinf.enabled:
             docs["hinf"] = stage_hinf(ctx)
         docs["verify"] = stage_verify(ctx)
+        # tables and figures of the design now, so the figure process draws them while the
+        # implementation and simulation stages compute
+        written["tables"] = write_tables(ctx, docs)
+        if ctx.do_plots:
+            from piezoctl.io.plots import write_plots
+
+            written["plots"] = write_plots(ctx, docs)
         if s.implementation is not None:
             docs["implement"] = stage_implement(ctx)
             # the deployable controller: the primary design's sections, C99 header and
@@ -593,13 +603,14 @@ def _run_design(ctx: Context) -> tuple[dict, int]:
             docs["simulate"] = stage_simulate(ctx, in_design=True)
 
     exported: dict = {}
+    written: dict = {}
     _with_progress(ctx, all_stages)
-    files = [ctx.out / ARTIFACT[k] for k in docs] + ctx.extra_files + write_tables(ctx, docs)
+    files = ([ctx.out / ARTIFACT[k] for k in docs] + ctx.extra_files + written["tables"]
+             + written.get("plots", []))
     files = list(dict.fromkeys(files))
-    if ctx.do_plots:
-        from piezoctl.io.plots import write_plots
+    from piezoctl.io.plots import wait_figures
 
-        files += write_plots(ctx, docs)
+    wait_figures()  # every figure on disk before results.json names it
     res = combine(ctx, docs)
     if exported and res.get("implementation"):
         res["implementation"]["export"] = exported["doc"]["files"]

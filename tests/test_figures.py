@@ -1,0 +1,105 @@
+"""Figures written by the run's second process (piezoctl.io.plots.figure_writer).
+
+The figure process must change nothing but the wall time: the same bytes as a figure written in
+the run's own process, the same OutputError naming the file when a write fails, and, on Ctrl-C
+(SIGINT to the whole process group, as a terminal sends it), no traceback from the worker, no
+temporary file and no process left behind.
+"""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from piezoctl.errors import OutputError
+from piezoctl.io import plots
+
+
+def _figure(plt, title="a"):
+    fig, ax = plt.subplots(figsize=(4, 3))
+    ax.plot([0, 1, 2], [0, 1, 0.5], label=title)
+    ax.set_title(title)
+    ax.legend()
+    return fig
+
+
+def test_worker_writes_the_same_bytes_as_the_run(tmp_path):
+    plt = plots._plt()
+    here, there = tmp_path / "here", tmp_path / "there"
+    here.mkdir()
+    there.mkdir()
+    fig = _figure(plt)
+    plots._write(fig, here, "f")  # in this process
+    plt.close(fig)
+    with plots.figure_writer() as w:
+        fig = _figure(plt)
+        files = plots._save(fig, there, "f")
+        plt.close(fig)
+        assert w._pool is not None  # it really went to the second process
+    assert [f.name for f in files] == ["f.png", "f.svg"]
+    for name in ("f.png", "f.svg"):
+        assert (here / name).read_bytes() == (there / name).read_bytes(), name
+    assert sorted(p.name for p in there.iterdir()) == ["f.png", "f.svg"]  # no temporary file
+
+
+def test_a_failed_write_in_the_worker_names_the_file(tmp_path):
+    plt = plots._plt()
+    (tmp_path / "f.png").mkdir()  # the PNG's name is taken by a folder: os.replace fails
+    with pytest.raises(OutputError, match=r"f\.png: cannot write"):
+        with plots.figure_writer():
+            fig = _figure(plt)
+            plots._save(fig, tmp_path, "f")
+            plt.close(fig)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.png"]  # no temporary file left
+
+
+def test_figure_writer_refuses_a_path_outside_the_run(tmp_path):
+    from piezoctl.io.output import confined
+
+    plt = plots._plt()
+    (tmp_path / "run").mkdir()
+    with confined(tmp_path / "run"), plots.figure_writer():
+        fig = _figure(plt)
+        with pytest.raises(OutputError, match="outside the output folder"):
+            plots._save(fig, tmp_path, "escaped")
+        plt.close(fig)
+    assert not (tmp_path / "escaped.png").exists()
+
+
+def test_ctrl_c_while_the_worker_draws(tmp_path):
+    """SIGINT to the process group right after the design's figures were handed to the
+    worker (the tables are written just before them): exit 130, one message, no traceback
+    (the worker ignores the signal; the run stops it), nothing half-written, no process left."""
+    out = tmp_path / "o"
+    p = subprocess.Popen([sys.executable, "-m", "piezoctl", "design", "specs/paper.yaml",
+                          "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 180
+        while not (out / "chordal_worst.csv").exists():
+            assert p.poll() is None and time.monotonic() < deadline, p.communicate()
+            time.sleep(0.05)
+        time.sleep(0.5)  # the worker is drawing the first figures now
+        os.killpg(p.pid, signal.SIGINT)
+        _, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 130, (p.returncode, err)
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err[-4000:]
+    assert err.strip().splitlines()[-1].startswith("piezoctl: interrupted by SIGINT")
+    assert not (out / "results.json").exists()
+    assert not [f.name for f in out.iterdir() if f.name.startswith(".")]  # no temp, no lock
+    # the figure process ended with the run (its resource tracker exits once the run's end
+    # of its pipe closes; allow the init process a moment to reap it)
+    deadline = time.monotonic() + 10
+    while True:
+        try:
+            os.killpg(p.pid, 0)
+        except ProcessLookupError:
+            break
+        assert time.monotonic() < deadline, "a process of the run outlived it"
+        time.sleep(0.1)
