@@ -1,4 +1,4 @@
-"""Figures written by the run's second process (piezoctl.io.plots.figure_writer).
+"""Figures written by the run's second process (piezoctl.io.figureproc).
 
 The figure process must change nothing but the wall time: the same bytes as a figure written in
 the run's own process, the same OutputError naming the file when a write fails, and, on Ctrl-C
@@ -15,7 +15,7 @@ import time
 import pytest
 
 from piezoctl.errors import OutputError
-from piezoctl.io import plots
+from piezoctl.io import figureproc, plots
 
 
 def _figure(plt, title="a"):
@@ -34,11 +34,11 @@ def test_worker_writes_the_same_bytes_as_the_run(tmp_path):
     fig = _figure(plt)
     plots._write(fig, here, "f")  # in this process
     plt.close(fig)
-    with plots.figure_writer() as w:
+    with figureproc.figure_writer() as w:
         fig = _figure(plt)
         files = plots._save(fig, there, "f")
         plt.close(fig)
-        assert w._pool is not None  # it really went to the second process
+        assert w._proc is not None  # it really went to the second process
     assert [f.name for f in files] == ["f.png", "f.svg"]
     for name in ("f.png", "f.svg"):
         assert (here / name).read_bytes() == (there / name).read_bytes(), name
@@ -49,7 +49,7 @@ def test_a_failed_write_in_the_worker_names_the_file(tmp_path):
     plt = plots._plt()
     (tmp_path / "f.png").mkdir()  # the PNG's name is taken by a folder: os.replace fails
     with pytest.raises(OutputError, match=r"f\.png: cannot write"):
-        with plots.figure_writer():
+        with figureproc.figure_writer():
             fig = _figure(plt)
             plots._save(fig, tmp_path, "f")
             plt.close(fig)
@@ -61,7 +61,7 @@ def test_figure_writer_refuses_a_path_outside_the_run(tmp_path):
 
     plt = plots._plt()
     (tmp_path / "run").mkdir()
-    with confined(tmp_path / "run"), plots.figure_writer():
+    with confined(tmp_path / "run"), figureproc.figure_writer():
         fig = _figure(plt)
         with pytest.raises(OutputError, match="outside the output folder"):
             plots._save(fig, tmp_path, "escaped")
@@ -69,11 +69,67 @@ def test_figure_writer_refuses_a_path_outside_the_run(tmp_path):
     assert not (tmp_path / "escaped.png").exists()
 
 
+def _figure_workers() -> set[int]:
+    """PIDs of running figure processes (Linux /proc; the test is skipped elsewhere)."""
+    if not os.path.isdir("/proc/self"):
+        pytest.skip("needs /proc to see the figure process")
+    pids = set()
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/cmdline", "rb") as fh:
+                    cmd = fh.read()
+                with open(f"/proc/{d}/stat") as fh:
+                    state = fh.read().rsplit(")", 1)[1].split()[0]
+            except OSError:
+                continue
+            if b"piezoctl.io.figureproc import serve" in cmd and state != "Z":
+                pids.add(int(d))
+    return pids
+
+
+def test_a_killed_worker_leaves_its_figures_to_the_run(tmp_path):
+    plt = plots._plt()
+    with figureproc.figure_writer() as w:
+        fig = _figure(plt, "before")
+        plots._save(fig, tmp_path, "before")
+        plt.close(fig)
+        w._proc.kill()  # as the out-of-memory killer would
+        w._proc.wait()
+        time.sleep(0.2)
+        fig = _figure(plt, "after")
+        plots._save(fig, tmp_path, "after")
+        plt.close(fig)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["after.png", "after.svg",
+                                                          "before.png", "before.svg"]
+
+
+def test_a_script_without_main_guard_runs_once(tmp_path):
+    """A spawn-based worker would import the caller's script again (and run its design twice);
+    the figure process does not import it."""
+    script = tmp_path / "user.py"
+    script.write_text(
+        "from pathlib import Path\n"
+        "from piezoctl.io import figureproc, plots\n"
+        "print('ran', flush=True)\n"
+        "plt = plots._plt()\n"
+        "with figureproc.figure_writer():\n"
+        "    fig, ax = plt.subplots()\n"
+        "    ax.plot([0, 1])\n"
+        f"    plots._save(fig, Path({str(tmp_path)!r}), 'u')\n")
+    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
+                       timeout=120, cwd=os.getcwd())
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["ran"]
+    assert (tmp_path / "u.png").exists() and (tmp_path / "u.svg").exists()
+
+
 def test_ctrl_c_while_the_worker_draws(tmp_path):
     """SIGINT to the process group right after the design's figures were handed to the
     worker (the tables are written just before them): exit 130, one message, no traceback
     (the worker ignores the signal; the run stops it), nothing half-written, no process left."""
     out = tmp_path / "o"
+    before = _figure_workers()
     p = subprocess.Popen([sys.executable, "-m", "piezoctl", "design", "specs/paper.yaml",
                           "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                          text=True, start_new_session=True)
@@ -93,13 +149,8 @@ def test_ctrl_c_while_the_worker_draws(tmp_path):
     assert err.strip().splitlines()[-1].startswith("piezoctl: interrupted by SIGINT")
     assert not (out / "results.json").exists()
     assert not [f.name for f in out.iterdir() if f.name.startswith(".")]  # no temp, no lock
-    # the figure process ended with the run (its resource tracker exits once the run's end
-    # of its pipe closes; allow the init process a moment to reap it)
+    # the figure process (in a session of its own, so not in the run's group) ended with it
     deadline = time.monotonic() + 10
-    while True:
-        try:
-            os.killpg(p.pid, 0)
-        except ProcessLookupError:
-            break
-        assert time.monotonic() < deadline, "a process of the run outlived it"
+    while _figure_workers() - before:
+        assert time.monotonic() < deadline, "the figure process outlived the run"
         time.sleep(0.1)

@@ -127,12 +127,12 @@ def running(ctx: Context):
     concurrent run into it, and every write confined to it; the lock is released at the end."""
     from piezoctl.io.outdir import OutputDir
     from piezoctl.io.output import confined
-    from piezoctl.io.plots import figure_writer
+    from piezoctl.io.figureproc import figure_writer
 
     ctx.outdir = OutputDir.open(ctx.out, ctx.out_label or f"--out {ctx.out}")
     try:
         # figures are written by a second process while the run computes, all before the
-        # lock is released (piezoctl.io.plots.figure_writer)
+        # lock is released (piezoctl.io.figureproc)
         with confined(ctx.out), figure_writer():
             yield ctx
     finally:
@@ -608,7 +608,7 @@ def _run_design(ctx: Context) -> tuple[dict, int]:
     files = ([ctx.out / ARTIFACT[k] for k in docs] + ctx.extra_files + written["tables"]
              + written.get("plots", []))
     files = list(dict.fromkeys(files))
-    from piezoctl.io.plots import wait_figures
+    from piezoctl.io.figureproc import wait_figures
 
     wait_figures()  # every figure on disk before results.json names it
     res = combine(ctx, docs)

@@ -7,8 +7,6 @@ of the worst plant against frequency, and HKA convergence per stage.
 
 from __future__ import annotations
 
-import contextlib
-import contextvars
 import os
 from pathlib import Path
 
@@ -51,174 +49,27 @@ def _write(fig, out: Path, stem: str, layout: bool = True) -> list[Path]:
     return files
 
 
-def _save(fig, out: Path, stem: str, layout: bool = True) -> list[Path]:
-    """Write ``fig`` as ``stem``.png and .svg in ``out``: in the run's figure process when one
-    is open (:func:`figure_writer`), here otherwise. Returns the paths."""
-    writer = _WRITER.get()
-    if writer is None:
-        return _write(fig, Path(out), stem, layout)
-    return writer.submit(fig, Path(out), stem, layout)
-
-
-# --- figures drawn in a second process ---------------------------------------------------------
-# Drawing and encoding the figures of the quick start takes about a third of its time on one
-# core (matplotlib's text layout and Agg/SVG rendering are Python-bound); the machine the tool
-# is built for has two. A run therefore pickles each finished figure (cheap: the line data are
-# numpy arrays) to one worker process, which lays it out and writes it while the run goes on
-# computing. The run waits for every figure before it writes its final result (results.json
-# names them), a failed write in the worker comes back as the same OutputError naming the file,
-# and an interrupted run lets the figure being written finish (atomically) and drops the rest.
-_WRITER: contextvars.ContextVar = contextvars.ContextVar("piezoctl_figure_writer", default=None)
-
-
-def _worker_init():
-    """The figure process: SIGINT/SIGTERM are the parent's to handle (it stops this process),
-    nothing on stdout (a ``--json`` document is there), no warnings printed."""
-    import signal
-    import sys
-    import warnings
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, signal.SIG_IGN)
-    try:
-        os.dup2(2, 1)
-    except OSError:  # pragma: no cover
-        pass
-    sys.stdout = sys.stderr
-    warnings.simplefilter("ignore")
-    np.seterr(all="ignore")
-    _plt()
-
-
-def _render(data: bytes, out: str, stem: str, layout: bool) -> list[str]:
+def _render(data: bytes, out, stem: str, layout: bool) -> list[Path]:
+    """A pickled figure written (the figure process's job; also its fallback in the run)."""
     import pickle
 
     plt = _plt()
     fig = pickle.loads(data)
     try:
-        return [str(p) for p in _write(fig, Path(out), stem, layout)]
+        return _write(fig, Path(out), stem, layout)
     finally:
         plt.close(fig)
 
 
-class FigureWriter:
-    """The figure process of one run (started at its first figure; see the comment above)."""
+def _save(fig, out: Path, stem: str, layout: bool = True) -> list[Path]:
+    """Write ``fig`` as ``stem``.png and .svg in ``out``: in the run's figure process when one
+    is open (:func:`piezoctl.io.figureproc.figure_writer`), here otherwise. Returns the paths."""
+    from piezoctl.io.figureproc import current_writer
 
-    def __init__(self):
-        self._pool = None
-        self._jobs: list = []  # (future, pickled figure, out, stem, layout)
-        self._disabled = os.environ.get("PIEZOCTL_FIGURE_PROCESS", "1") == "0"
-
-    def submit(self, fig, out: Path, stem: str, layout: bool) -> list[Path]:
-        import pickle
-
-        from piezoctl.io.output import _check_confined
-
-        paths = [out / f"{stem}.{ext}" for ext in FORMATS]
-        for p in paths:
-            _check_confined(p)  # the worker writes where the run may write, nowhere else
-        self._raise_failed()
-        try:
-            data = pickle.dumps(fig, protocol=pickle.HIGHEST_PROTOCOL)
-        except Exception:  # a figure that does not pickle is written here
-            return _write(fig, out, stem, layout)
-        fut = self._submit(data, out, stem, layout)
-        if fut is None:
-            return _write(fig, out, stem, layout)
-        self._jobs.append((fut, data, out, stem, layout))
-        return paths
-
-    def _submit(self, data, out, stem, layout):
-        if self._disabled:
-            return None
-        if self._pool is not None:
-            return self._pool.submit(_render, data, str(out), stem, layout)
-        import multiprocessing
-        import signal
-        from concurrent.futures import ProcessPoolExecutor
-
-        # The worker is started inside the first submit. It must never see a Ctrl-C itself (a
-        # KeyboardInterrupt there would print a traceback): an ignored signal stays ignored
-        # across exec, and Python then installs no handler of its own. Signals are blocked
-        # meanwhile, so one that arrives is delivered to this process just after, not lost.
-        sigs = {signal.SIGINT, signal.SIGTERM}
-        old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
-        old = {s: signal.getsignal(s) for s in sigs}
-        try:
-            for s in sigs:
-                signal.signal(s, signal.SIG_IGN)
-            self._pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"),
-                                             initializer=_worker_init)
-            return self._pool.submit(_render, data, str(out), stem, layout)
-        except (OSError, RuntimeError, ValueError):  # no second process here: draw in this one
-            self._disabled = True
-            self._pool = None
-            return None
-        finally:
-            for s, h in old.items():
-                signal.signal(s, h if h is not None else signal.SIG_DFL)
-            signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
-
-    def _raise_failed(self):
-        """A figure that already failed stops the run at once (disk full: OutputError)."""
-        for fut, *_ in self._jobs:
-            if fut.done() and not fut.cancelled() and fut.exception() is not None:
-                self.wait()
-
-    def wait(self):
-        """Every submitted figure written; the first failure raised. Figures the worker could
-        not write because it died (killed, out of memory) are written here."""
-        from concurrent.futures.process import BrokenProcessPool
-
-        jobs, self._jobs = self._jobs, []
-        try:
-            for i, (fut, data, out, stem, layout) in enumerate(jobs):
-                try:
-                    fut.result()
-                except BrokenProcessPool:
-                    self._disabled = True
-                    _render(data, str(out), stem, layout)
-        except BaseException:
-            self._jobs = jobs[i + 1:]
-            self.abort()
-            raise
-
-    def abort(self):
-        """Drop the figures not yet started; the one being written finishes (atomically)."""
-        for fut, *_ in self._jobs:
-            fut.cancel()
-        self._jobs = []
-        self.close()
-
-    def close(self):
-        if self._pool is not None:
-            pool, self._pool = self._pool, None
-            pool.shutdown(wait=True, cancel_futures=True)
-
-
-@contextlib.contextmanager
-def figure_writer():
-    """Figures saved in this block are written by a second process; at the block's end every
-    one is written (or the first failure raised); an exception leaving the block drops those
-    not yet started."""
-    writer = FigureWriter()
-    token = _WRITER.set(writer)
-    try:
-        yield writer
-        writer.wait()
-    except BaseException:
-        writer.abort()
-        raise
-    finally:
-        _WRITER.reset(token)
-        writer.close()
-
-
-def wait_figures():
-    """Block until every figure of the current run is written (before its final result)."""
-    writer = _WRITER.get()
-    if writer is not None:
-        writer.wait()
+    writer = current_writer()
+    if writer is None:
+        return _write(fig, Path(out), stem, layout)
+    return writer.submit(fig, Path(out), stem, layout)
 
 
 def write_plots(ctx, docs: dict) -> list[Path]:
