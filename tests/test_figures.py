@@ -6,16 +6,37 @@ the run's own process, the same OutputError naming the file when a write fails, 
 temporary file and no process left behind.
 """
 
+import contextlib
 import os
 import signal
 import subprocess
 import sys
 import time
+import warnings
 
+import matplotlib.lines as mlines
 import pytest
 
 from piezoctl.errors import OutputError
 from piezoctl.io import figureproc, plots
+
+
+class Boom(Exception):
+    """Pickles but does not unpickle (two required arguments, one passed to Exception)."""
+
+    def __init__(self, what, where):
+        super().__init__(f"{what} at {where}")
+
+
+class BoomLine(mlines.Line2D):
+    def draw(self, renderer):
+        raise Boom("bad line", "draw")
+
+
+class WarningLine(mlines.Line2D):
+    def draw(self, renderer):
+        warnings.warn("overflow in a drawn value", RuntimeWarning)
+        return super().draw(renderer)
 
 
 def _figure(plt, title="a"):
@@ -54,6 +75,81 @@ def test_a_failed_write_in_the_worker_names_the_file(tmp_path):
             plots._save(fig, tmp_path, "f")
             plt.close(fig)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f.png"]  # no temporary file left
+
+
+def test_an_error_that_does_not_travel_still_comes_back(tmp_path):
+    """An exception of the worker that cannot be unpickled in the run comes back as a
+    RuntimeError with its text (a bug: exit 3), it does not leave the run waiting."""
+    plt = plots._plt()
+    t0 = time.monotonic()
+    with pytest.raises(RuntimeError, match="Boom: bad line at draw"):
+        with figureproc.figure_writer():
+            fig, ax = plt.subplots()
+            ax.add_line(BoomLine([0, 1], [0, 1]))
+            plots._save(fig, tmp_path, "boom")
+            plt.close(fig)
+    assert time.monotonic() - t0 < 60
+    assert not list(tmp_path.iterdir())
+
+
+def test_the_workers_warnings_are_issued_in_the_run(tmp_path):
+    """The boundary records warnings in the run (and fails on a floating-point one under
+    PIEZOCTL_STRICT_WARNINGS): a figure drawn by the worker must give the same record."""
+    plt = plots._plt()
+
+    def drawn(writer: bool) -> list:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            with (figureproc.figure_writer() if writer else contextlib.nullcontext()) as w:
+                fig, ax = plt.subplots()
+                ax.add_line(WarningLine([0, 1], [0, 1]))
+                plots._save(fig, tmp_path, "warn")
+                plt.close(fig)
+                assert not writer or w._proc is not None
+        return [(c.category, str(c.message)) for c in caught
+                if "overflow in a drawn value" in str(c.message)]
+
+    here = drawn(False)
+    assert here and here == drawn(True)  # as many, same category, same text
+
+
+def test_the_runs_matplotlib_settings_reach_the_worker(tmp_path):
+    import matplotlib
+
+    plt = plots._plt()
+    here, there = tmp_path / "here", tmp_path / "there"
+    here.mkdir()
+    there.mkdir()
+    with matplotlib.rc_context({"savefig.facecolor": "yellow", "axes.titlesize": 20}):
+        fig = _figure(plt)
+        plots._write(fig, here, "f")
+        plt.close(fig)
+        with figureproc.figure_writer():
+            fig = _figure(plt)
+            plots._save(fig, there, "f")
+            plt.close(fig)
+    for name in ("f.png", "f.svg"):
+        assert (here / name).read_bytes() == (there / name).read_bytes(), name
+
+
+def test_a_worker_that_never_answers_is_replaced_by_the_run(tmp_path, monkeypatch):
+    """An executable that is not a Python answering "ready" (a frozen or embedding host):
+    after START_TIMEOUT the run writes the figures itself."""
+    fake = tmp_path / "fakepy"
+    fake.write_text("#!/bin/sh\nsleep 600\n")
+    fake.chmod(0o755)
+    monkeypatch.setattr(sys, "executable", str(fake))
+    monkeypatch.setattr(figureproc, "START_TIMEOUT", 1.0)
+    plt = plots._plt()
+    out = tmp_path / "o"
+    out.mkdir()
+    t0 = time.monotonic()
+    with figureproc.figure_writer():
+        fig = _figure(plt)
+        plots._save(fig, out, "f")
+        plt.close(fig)
+    assert time.monotonic() - t0 < 30
+    assert sorted(p.name for p in out.iterdir()) == ["f.png", "f.svg"]
 
 
 def test_figure_writer_refuses_a_path_outside_the_run(tmp_path):
@@ -124,10 +220,12 @@ def test_a_script_without_main_guard_runs_once(tmp_path):
     assert (tmp_path / "u.png").exists() and (tmp_path / "u.svg").exists()
 
 
-def test_ctrl_c_while_the_worker_draws(tmp_path):
+@pytest.mark.parametrize("presses", [1, 2])
+def test_ctrl_c_while_the_worker_draws(tmp_path, presses):
     """SIGINT to the process group right after the design's figures were handed to the
-    worker (the tables are written just before them): exit 130, one message, no traceback
-    (the worker ignores the signal; the run stops it), nothing half-written, no process left."""
+    worker (the tables are written just before them), once or twice (the second while the run
+    stops its worker): exit 130, one message, no traceback (the worker is in a session of its
+    own; the run stops it), nothing half-written, no process left, nothing written after."""
     out = tmp_path / "o"
     before = _figure_workers()
     p = subprocess.Popen([sys.executable, "-m", "piezoctl", "design", "specs/paper.yaml",
@@ -139,8 +237,11 @@ def test_ctrl_c_while_the_worker_draws(tmp_path):
             assert p.poll() is None and time.monotonic() < deadline, p.communicate()
             time.sleep(0.05)
         time.sleep(0.5)  # the worker is drawing the first figures now
-        os.killpg(p.pid, signal.SIGINT)
+        for _ in range(presses):
+            os.killpg(p.pid, signal.SIGINT)
+            time.sleep(0.15)
         _, err = p.communicate(timeout=60)
+        ended = time.time()
     finally:
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL)
@@ -154,3 +255,4 @@ def test_ctrl_c_while_the_worker_draws(tmp_path):
     while _figure_workers() - before:
         assert time.monotonic() < deadline, "the figure process outlived the run"
         time.sleep(0.1)
+    assert not [f.name for f in out.iterdir() if f.stat().st_mtime > ended]

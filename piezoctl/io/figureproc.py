@@ -5,19 +5,31 @@ Drawing and encoding the quick start's figures is about a third of its time on o
 tool is built for has two. Inside :func:`figure_writer` (every run of the pipeline opens one), a
 finished figure is pickled (cheap: its line data are numpy arrays) and sent to one worker
 process, which lays it out and writes its PNG and SVG atomically while the run goes on. The run
-waits for every figure before it writes its final result (``results.json`` names them).
+waits for every figure, and for the worker to end, before it writes its final result
+(``results.json`` names the figures).
 
 Why a plain subprocess and not multiprocessing: a ``spawn`` worker re-imports the caller's main
 script (a user script without a ``__main__`` guard would run its design again in the worker),
 and a worker in the run's process group receives the terminal's Ctrl-C and prints a
-KeyboardInterrupt of its own. This worker runs ``python -c`` in a session of its own (no
-terminal signal reaches it), reads length-prefixed pickled jobs on stdin and answers each on
-stdout, and ends at the end of its input, so it cannot outlive the run (not even a killed one).
+KeyboardInterrupt of its own. This worker is ``python -I -c`` (isolated: nothing is imported
+from the current folder or the environment's PYTHON* variables) in a session of its own (no
+terminal signal reaches it). Its first message gives it the run's ``sys.path``, the file of the
+run's piezoctl (it refuses to draw with another version) and the run's matplotlib settings; it
+answers "ready", then reads length-prefixed pickled jobs on stdin and answers each on stdout
+with the job's error (or None) and the warnings it raised, which the run re-issues, so the
+command line's boundary records them as if the figure had been drawn in the run.
 
-Guarantees: a figure file is complete or absent; a failed write comes back as the same
-:class:`~piezoctl.errors.OutputError` naming the file; when the worker cannot start or dies, its
-figures are written in the run's own process; an interrupted run stops the worker after the
-figure it is writing (SIGTERM between figures, never inside a write) and drops the rest.
+Guarantees:
+- a figure file is complete or absent; a failed write comes back as the same
+  :class:`~piezoctl.errors.OutputError` naming the file;
+- when the worker cannot start, does not answer "ready" within ``START_TIMEOUT``, dies or runs
+  another piezoctl, its figures are written in the run's own process;
+- an interrupted run stops the worker at once (SIGTERM raises inside it, so the write in
+  progress removes its temporary file) and waits for it (a second Ctrl-C does not cut that
+  wait short); a worker that does not stop is killed and its temporary files removed;
+- the worker holds the output folder's lock with the run (the lock's file descriptor is
+  inherited), and checks before each figure that the run is alive: a killed run's folder stays
+  locked until its worker has ended, and the worker draws nothing more for it.
 ``PIEZOCTL_FIGURE_PROCESS=0`` writes every figure in the run's process.
 """
 
@@ -31,21 +43,41 @@ import struct
 import subprocess
 import sys
 import threading
+import time
+from collections import deque
 from concurrent.futures import Future
+from concurrent.futures import TimeoutError as FutureTimeout
 from pathlib import Path
+
+START_TIMEOUT = 30.0   # s for the worker to answer "ready" (imports matplotlib)
+FIGURE_TIMEOUT = 600.0  # s for one figure; beyond it the worker is stopped, the run draws it
+STOP_TIMEOUT = 15.0    # s for an interrupted worker to end before it is killed
 
 _HEADER = struct.Struct("<Q")
 _WRITER: contextvars.ContextVar = contextvars.ContextVar("piezoctl_figure_writer", default=None)
+
+# The worker's first lines, run isolated (-I): read the boot message, take the run's sys.path.
+_BOOT = ("import pickle, struct, sys\n"
+         "h = sys.stdin.buffer.read(8)\n"
+         "if len(h) == 8:\n"
+         "    boot = pickle.loads(sys.stdin.buffer.read(struct.unpack('<Q', h)[0]))\n"
+         "    sys.path[:] = boot['path']\n"
+         "    from piezoctl.io.figureproc import serve\n"
+         "    serve(boot)\n")
+_RC_SKIP = {"backend", "backend_fallback", "interactive"}
 
 
 class _WorkerGone(Exception):
     """The worker ended before answering (it could not start, crashed or was killed)."""
 
 
+class _Stop(BaseException):
+    """SIGTERM in the worker: stop now (atomic writes remove their temporary file)."""
+
+
 def _send(fh, obj) -> None:
     data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
-    fh.write(_HEADER.pack(len(data)))
-    fh.write(data)
+    fh.write(_HEADER.pack(len(data)) + data)
     fh.flush()
 
 
@@ -61,26 +93,49 @@ def _receive(fh):
     return pickle.loads(data)
 
 
+def _matplotlib_settings() -> dict:
+    """The run's matplotlib settings that differ from the defaults (picklable ones)."""
+    mpl = sys.modules.get("matplotlib")
+    if mpl is None:
+        return {}
+    out = {}
+    for k, v in mpl.rcParams.items():
+        if k in _RC_SKIP:
+            continue
+        try:
+            if v != mpl.rcParamsDefault[k]:
+                pickle.dumps(v)
+                out[k] = v
+        except Exception:  # noqa: BLE001 - a setting that does not compare or pickle stays
+            continue
+    return out
+
+
 def current_writer():
     """The figure writer of the current run, or None (figures are then written in place)."""
     return _WRITER.get()
 
 
 class FigureWriter:
-    """The worker of one run, started at its first figure."""
+    """The worker of one run, started at its first figure (see the module's docstring)."""
 
-    def __init__(self):
+    def __init__(self, lock_fd: int | None = None):
+        self._lock_fd = lock_fd
         self._proc: subprocess.Popen | None = None
-        self._jobs: list = []  # (future, pickled figure, out, stem, layout)
+        self._jobs: list = []  # (future, pickled figure, out, stem, layout), in order
         self._futures: dict[int, Future] = {}
+        self._unanswered: dict[int, tuple[str, str]] = {}  # job -> (out, stem)
         self._guard = threading.Lock()
-        self._sender: threading.Thread | None = None
-        self._receiver: threading.Thread | None = None
-        self._gone = False  # the worker ended: later figures are written in the run's process
-        self._outbox: list = []
-        self._outbox_ready = threading.Condition(self._guard)
+        self._wake = threading.Condition(self._guard)
+        self._outbox: deque = deque()
         self._closing = False
-        self._disabled = os.environ.get("PIEZOCTL_FIGURE_PROCESS", "1") == "0"
+        self._gone = False  # the worker ended: later figures are written in the run's process
+        self._ready = threading.Event()
+        self._started_at = 0.0
+        self._threads: list[threading.Thread] = []
+        self._next_id = 0
+        self._disabled = (os.environ.get("PIEZOCTL_FIGURE_PROCESS", "1") == "0"
+                          or getattr(sys, "frozen", False) or not sys.executable)
 
     # --- the run's side ---------------------------------------------------------------------
     def submit(self, fig, out: Path, stem: str, layout: bool) -> list[Path]:
@@ -95,16 +150,17 @@ class FigureWriter:
             return _write(fig, out, stem, layout)
         try:
             data = pickle.dumps(fig, protocol=pickle.HIGHEST_PROTOCOL)
-        except Exception:  # a figure that does not pickle is written here
+        except Exception:  # noqa: BLE001 - a figure that does not pickle is written here
             return _write(fig, out, stem, layout)
         fut: Future = Future()
         with self._guard:
             if not self._gone:
-                job_id = len(self._jobs)
+                job_id, self._next_id = self._next_id, self._next_id + 1
                 self._futures[job_id] = fut
+                self._unanswered[job_id] = (str(out), stem)
                 self._jobs.append((fut, data, out, stem, layout))
                 self._outbox.append((job_id, data, str(out), stem, layout))
-                self._outbox_ready.notify()
+                self._wake.notify_all()
                 return paths
         return _write(fig, out, stem, layout)
 
@@ -113,64 +169,88 @@ class FigureWriter:
             return True
         import piezoctl
 
-        env = dict(os.environ)
-        root = str(Path(piezoctl.__file__).resolve().parents[1])
-        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"]
-                                    if env.get("PYTHONPATH") else "")
+        boot = {"path": [p for p in sys.path if p], "parent": os.getpid(),
+                "piezoctl": str(Path(piezoctl.__file__).resolve()),
+                "rc": _matplotlib_settings()}
         try:
-            self._proc = subprocess.Popen(
-                [sys.executable, "-c", "from piezoctl.io.figureproc import serve; serve()"],
-                stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
-                env=env, start_new_session=True, close_fds=True)
-        except OSError:  # no second process here: write the figures in this one
+            proc = subprocess.Popen(
+                [sys.executable, "-I", "-c", _BOOT], stdin=subprocess.PIPE,
+                stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, start_new_session=True,
+                pass_fds=() if self._lock_fd is None else (self._lock_fd,))
+        except (OSError, ValueError):  # no second process here: write the figures in this one
             self._disabled = True
             return False
-        self._sender = threading.Thread(target=self._send_loop, name="piezoctl-figures-send",
-                                        daemon=True)
-        self._receiver = threading.Thread(target=self._receive_loop, daemon=True,
-                                          name="piezoctl-figures-receive")
-        self._sender.start()
-        self._receiver.start()
+        self._proc = proc
+        self._started_at = time.monotonic()
+        self._outbox.append(boot)
+        self._threads = [threading.Thread(target=self._send_loop, args=(proc,), daemon=True,
+                                          name="piezoctl-figures-send"),
+                         threading.Thread(target=self._receive_loop, args=(proc,), daemon=True,
+                                          name="piezoctl-figures-receive")]
+        try:
+            for t in self._threads:
+                t.start()
+        except RuntimeError:  # cannot start a thread (a process limit): no worker
+            self._disabled = True
+            self._stop_worker(proc, kill=True)
+            self._proc = None
+            return False
         return True
 
-    def _send_loop(self):
-        """Jobs to the worker's stdin in order; its end closes stdin (the worker then ends)."""
-        stdin = self._proc.stdin
+    def _send_loop(self, proc):
+        """Messages to the worker's stdin in order; at the end stdin is closed (the worker then
+        ends)."""
         try:
             while True:
                 with self._guard:
                     while not self._outbox and not self._closing:
-                        self._outbox_ready.wait()
+                        self._wake.wait()
                     if not self._outbox:
                         break
-                    job = self._outbox.pop(0)
-                _send(stdin, job)
-        except (OSError, ValueError):  # the worker is gone: the receiver fails its futures
+                    msg = self._outbox.popleft()
+                _send(proc.stdin, msg)
+        except BaseException:  # noqa: BLE001 - the worker is gone: the receiver says so
             pass
         finally:
             with contextlib.suppress(OSError, ValueError):
-                stdin.close()
+                proc.stdin.close()
 
-    def _receive_loop(self):
-        stdout = self._proc.stdout
+    def _receive_loop(self, proc):
+        clean = False
         try:
+            first = _receive(proc.stdout)
+            if not (isinstance(first, tuple) and first[:1] == ("ready",)):
+                return  # another piezoctl, or not a worker at all
+            self._ready.set()
             while True:
-                msg = _receive(stdout)
+                msg = _receive(proc.stdout)
                 if msg is None:
-                    break
-                job_id, error = msg
+                    clean = True
+                    return
+                job_id, error, warns = msg
                 with self._guard:
                     fut = self._futures.pop(job_id, None)
+                    self._unanswered.pop(job_id, None)
                 if fut is not None and fut.set_running_or_notify_cancel():
                     if error is None:
-                        fut.set_result(None)
+                        fut.set_result(warns)
                     else:
                         fut.set_exception(error)
-        except (OSError, ValueError, EOFError, pickle.UnpicklingError):
+        except BaseException:  # noqa: BLE001 - a broken answer: the worker is treated as gone
             pass
-        with self._guard:  # whatever is left was not written by the worker
-            left, self._futures = list(self._futures.values()), {}
+        finally:
+            with self._guard:
+                self._gone = True  # from now on the run writes its figures itself
+                closing = self._closing
+            if not (clean or closing):  # killed (and its temporaries removed) before the run
+                self._stop_worker(proc, kill=True)  # draws the same figures under those names
+            self._abandon()
+
+    def _abandon(self):
+        """The worker writes nothing more: its unanswered figures go back to the run."""
+        with self._guard:
             self._gone = True
+            left, self._futures = list(self._futures.values()), {}
         for fut in left:
             if fut.set_running_or_notify_cancel():
                 fut.set_exception(_WorkerGone())
@@ -183,16 +263,32 @@ class FigureWriter:
                 if exc is not None and not isinstance(exc, _WorkerGone):
                     self.wait()
 
+    def _await_ready(self):
+        proc = self._proc
+        if proc is None:
+            return
+        deadline = self._started_at + START_TIMEOUT
+        while not (self._ready.is_set() or self._gone):
+            if time.monotonic() > deadline:  # not a worker that answers: the run draws
+                self._stop_worker(proc, kill=True)
+                return
+            self._ready.wait(0.05)
+
     def wait(self):
-        """Every submitted figure written, the first failure raised. Figures the worker did not
-        write because it ended (could not start, crashed, killed) are written here."""
+        """Every submitted figure written, the first failure raised; the worker's warnings
+        re-issued here. Figures the worker did not write (it ended, or took longer than
+        FIGURE_TIMEOUT) are written here."""
         from piezoctl.io.plots import _render
 
+        self._await_ready()
         jobs, self._jobs = self._jobs, []
         for i, (fut, data, out, stem, layout) in enumerate(jobs):
             try:
                 try:
-                    fut.result()
+                    _reissue(fut.result(timeout=FIGURE_TIMEOUT))
+                except FutureTimeout:
+                    self._stop_worker(self._proc, kill=True)
+                    _render(data, out, stem, layout)
                 except _WorkerGone:
                     _render(data, out, stem, layout)
             except BaseException:
@@ -201,46 +297,100 @@ class FigureWriter:
                 raise
 
     def abort(self):
-        """Drop the figures not yet sent; stop the worker after the figure it is writing."""
+        """Drop the figures not yet written; stop the worker now (the figure it is writing
+        removes its temporary file) and wait for it to end."""
         with self._guard:
             self._outbox.clear()
+            self._closing = True
+            self._wake.notify_all()
         for fut, *_ in self._jobs:
             fut.cancel()
         self._jobs = []
-        if self._proc is not None and self._proc.poll() is None:
-            import signal
-
-            with contextlib.suppress(OSError):
-                self._proc.send_signal(signal.SIGTERM)  # the worker stops between figures
+        if self._proc is not None:
+            self._stop_worker(self._proc)
         self.close()
 
+    def _stop_worker(self, proc, kill: bool = False):
+        if proc is None or proc.poll() is not None:
+            return
+        import signal
+
+        with contextlib.suppress(OSError):
+            if kill:  # the worker's whole session: nothing of it keeps the answer pipe open
+                try:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                except OSError:
+                    proc.kill()
+                proc.wait()
+                self._remove_temporaries()
+                self._abandon()
+            else:
+                proc.send_signal(signal.SIGTERM)
+
+    def _remove_temporaries(self):
+        """The temporary files of figures a killed worker may have been writing."""
+        from piezoctl.io.plots import FORMATS
+
+        with self._guard:
+            pending = list(self._unanswered.values())
+        for out, stem in pending:
+            for ext in FORMATS:
+                with contextlib.suppress(OSError):
+                    os.unlink(Path(out) / f".{stem}.tmp.{ext}")
+
     def close(self):
-        """Close the worker's input and wait for it to end (it ends at the end of its input)."""
-        if self._proc is None:
+        """Close the worker's input and wait for it to end (bounded; a second interrupt does
+        not cut the wait short, it is raised after it)."""
+        proc = self._proc
+        if proc is None:
             return
         with self._guard:
             self._closing = True
-            self._outbox_ready.notify()
-        proc, self._proc = self._proc, None
-        try:
-            proc.wait(timeout=60)
-        except subprocess.TimeoutExpired:  # pragma: no cover - a figure that never ends
-            proc.kill()
-            proc.wait()
-        for t in (self._sender, self._receiver):
-            if t is not None:
-                t.join(timeout=5)
-        for fh in (proc.stdout,):
+            self._wake.notify_all()
+        if not self._threads or self._threads[0].ident is None:  # no sender: close stdin here
             with contextlib.suppress(OSError, ValueError):
-                fh.close()
+                proc.stdin.close()
+        self._proc = None
+        deadline = time.monotonic() + STOP_TIMEOUT
+        interrupt = None
+        while True:
+            try:
+                proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+                break
+            except subprocess.TimeoutExpired:
+                self._stop_worker(proc, kill=True)
+                break
+            except BaseException as exc:  # noqa: BLE001 - e.g. a second Ctrl-C: wait on
+                interrupt = interrupt or exc
+                self._stop_worker(proc)
+        for t in self._threads:
+            if t.ident is not None:
+                t.join(timeout=5)
+        with contextlib.suppress(OSError, ValueError):
+            proc.stdout.close()
+        if interrupt is not None:
+            raise interrupt
+
+
+def _reissue(warns) -> None:
+    """The worker's warnings, issued in the run (where the boundary records them)."""
+    import builtins
+    import warnings
+
+    for message, category, filename, lineno in warns or ():
+        cat = getattr(builtins, category, None)
+        if not (isinstance(cat, type) and issubclass(cat, Warning)):
+            cat = UserWarning
+        warnings.warn_explicit(message, cat, filename, lineno)
 
 
 @contextlib.contextmanager
-def figure_writer():
+def figure_writer(lock_fd: int | None = None):
     """Figures saved in this block (:func:`piezoctl.io.plots._save`) are written by the figure
-    process; at the block's end every one is written (or the first failure raised); an
-    exception leaving the block drops those not yet started."""
-    writer = FigureWriter()
+    process; at the block's end every one is written (or the first failure raised) and the
+    worker has ended; an exception leaving the block drops those not yet written. ``lock_fd``:
+    the output folder's lock, held by the worker too."""
+    writer = FigureWriter(lock_fd)
     token = _WRITER.set(writer)
     try:
         yield writer
@@ -253,54 +403,67 @@ def figure_writer():
         writer.close()
 
 
-def wait_figures():
-    """Block until every figure of the current run is written (before its final result)."""
+def finish_figures():
+    """Every figure of the current run written and the worker ended (before the run's final
+    result, so an interrupt after it cannot find the worker still running)."""
     writer = _WRITER.get()
     if writer is not None:
         writer.wait()
+        writer.close()
 
 
 # --- the worker's side ---------------------------------------------------------------------------
-def serve() -> None:
-    """The worker: render each job read on stdin, answer (job id, None or the exception) on
-    stdout; end at the end of stdin, or at SIGTERM once the current figure is written."""
+def serve(boot: dict) -> None:
+    """The worker (see the module's docstring)."""
     import signal
     import warnings
 
-    import numpy as np
-
-    from piezoctl.io.plots import _plt, _render
-
-    state = {"busy": False, "stop": False}
-
     def on_term(signum, frame):
-        if state["busy"]:
-            state["stop"] = True  # finish this figure (atomically), then end
-        else:
-            os._exit(0)
+        raise _Stop
 
-    signal.signal(signal.SIGTERM, on_term)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, on_term)
     stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
     sys.stdout = sys.stderr  # nothing else may write to the answer channel
-    warnings.simplefilter("ignore")
-    np.seterr(all="ignore")
-    _plt()
-    while not state["stop"]:
-        job = _receive(stdin)
-        if job is None:
-            break
-        job_id, data, out, stem, layout = job
-        state["busy"] = True
-        try:
-            _render(data, out, stem, layout)
-            error = None
-        except Exception as exc:  # noqa: BLE001 - sent back to the run, which raises it
-            error = exc
-        state["busy"] = False
-        try:
-            _send(stdout, (job_id, error))
-        except (pickle.PicklingError, TypeError, AttributeError):
-            _send(stdout, (job_id, RuntimeError(f"{type(error).__name__}: {error}")))
-        except (OSError, ValueError):
-            break
+    try:
+        import piezoctl
+
+        if str(Path(piezoctl.__file__).resolve()) != boot["piezoctl"]:
+            _send(stdout, ("other piezoctl", piezoctl.__file__))
+            return
+        from piezoctl.io.plots import _plt, _render
+
+        plt = _plt()
+        for k, v in boot.get("rc", {}).items():
+            with contextlib.suppress(Exception):
+                plt.rcParams[k] = v
+        _send(stdout, ("ready",))
+        while True:
+            job = _receive(stdin)
+            if job is None or os.getppid() != boot["parent"]:  # the run ended, or died
+                return
+            job_id, data, out, stem, layout = job
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                try:
+                    _render(data, out, stem, layout)
+                    error = None
+                except Exception as exc:  # noqa: BLE001 - sent back to the run, raised there
+                    error = _transportable(exc)
+            warns = [(str(w.message), w.category.__name__, w.filename, w.lineno)
+                     for w in caught]
+            _send(stdout, (job_id, error, warns))
+    except (_Stop, BrokenPipeError, OSError, EOFError):
+        return
+
+
+def _transportable(exc: Exception) -> Exception:
+    """``exc`` if it survives the trip to the run, else the same text in a type that does."""
+    try:
+        pickle.loads(pickle.dumps(exc))
+        return exc
+    except Exception:  # noqa: BLE001
+        from piezoctl.errors import OutputError
+
+        text = f"{type(exc).__name__}: {exc}"
+        return OutputError(str(exc)) if isinstance(exc, OutputError) else RuntimeError(text)

@@ -89,6 +89,10 @@ class OutputDir:
         fh = _lock(path, label, command)
         return cls(path, label, fh)
 
+    def fileno(self) -> int | None:
+        """The lock file's descriptor (a helper process that inherits it holds the lock too)."""
+        return None if self._fh is None else self._fh.fileno()
+
     def close(self):
         if self._fh is not None:
             try:

@@ -132,8 +132,8 @@ def running(ctx: Context):
     ctx.outdir = OutputDir.open(ctx.out, ctx.out_label or f"--out {ctx.out}")
     try:
         # figures are written by a second process while the run computes, all before the
-        # lock is released (piezoctl.io.figureproc)
-        with confined(ctx.out), figure_writer():
+        # lock is released; the process holds the lock too (piezoctl.io.figureproc)
+        with confined(ctx.out), figure_writer(ctx.outdir.fileno()):
             yield ctx
     finally:
         ctx.close()
@@ -608,9 +608,9 @@ def _run_design(ctx: Context) -> tuple[dict, int]:
     files = ([ctx.out / ARTIFACT[k] for k in docs] + ctx.extra_files + written["tables"]
              + written.get("plots", []))
     files = list(dict.fromkeys(files))
-    from piezoctl.io.figureproc import wait_figures
+    from piezoctl.io.figureproc import finish_figures
 
-    wait_figures()  # every figure on disk before results.json names it
+    finish_figures()  # every figure on disk (and the figure process ended) before results.json
     res = combine(ctx, docs)
     if exported and res.get("implementation"):
         res["implementation"]["export"] = exported["doc"]["files"]
