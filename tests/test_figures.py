@@ -200,6 +200,29 @@ def test_a_killed_worker_leaves_its_figures_to_the_run(tmp_path):
                                                           "before.png", "before.svg"]
 
 
+def test_a_worker_killed_mid_write_leaves_no_temporary(tmp_path):
+    """Killed by the system while it writes (no chance to clean up), then the run is
+    interrupted before it could draw the figure itself: the temporary file goes too."""
+    import numpy as np
+
+    plt = plots._plt()
+    with pytest.raises(KeyboardInterrupt):
+        with figureproc.figure_writer() as w:
+            fig, ax = plt.subplots()
+            x = np.linspace(0, 1, 300_000)
+            ax.plot(x, np.sin(50 * x) + np.random.default_rng(0).normal(size=x.size))
+            plots._save(fig, tmp_path, "big")
+            plt.close(fig)
+            deadline = time.monotonic() + 60
+            while not any(p.name.startswith(".") for p in tmp_path.iterdir()):
+                assert time.monotonic() < deadline
+                time.sleep(0.005)
+            os.kill(w._proc.pid, signal.SIGKILL)  # as the out-of-memory killer would
+            time.sleep(0.3)
+            raise KeyboardInterrupt  # Ctrl-C while the run computes on
+    assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
 def test_a_script_without_main_guard_runs_once(tmp_path):
     """A spawn-based worker would import the caller's script again (and run its design twice);
     the figure process does not import it."""

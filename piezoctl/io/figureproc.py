@@ -50,7 +50,7 @@ from concurrent.futures import TimeoutError as FutureTimeout
 from pathlib import Path
 
 START_TIMEOUT = 30.0   # s for the worker to answer "ready" (imports matplotlib)
-FIGURE_TIMEOUT = 600.0  # s for one figure; beyond it the worker is stopped, the run draws it
+FIGURE_TIMEOUT = 120.0  # s for one figure; beyond it the worker is stopped, the run draws it
 STOP_TIMEOUT = 15.0    # s for an interrupted worker to end before it is killed
 
 _HEADER = struct.Struct("<Q")
@@ -94,21 +94,22 @@ def _receive(fh):
 
 
 def _matplotlib_settings() -> dict:
-    """The run's matplotlib settings that differ from the defaults (picklable ones)."""
+    """The run's matplotlib settings as they are now (sent with each figure: the worker draws
+    it under the settings the run would have drawn it under)."""
     mpl = sys.modules.get("matplotlib")
     if mpl is None:
         return {}
-    out = {}
-    for k, v in mpl.rcParams.items():
-        if k in _RC_SKIP:
-            continue
-        try:
-            if v != mpl.rcParamsDefault[k]:
+    out = {k: v for k, v in mpl.rcParams.items() if k not in _RC_SKIP}
+    try:
+        pickle.dumps(out)
+        return out
+    except Exception:  # noqa: BLE001 - keep the settings that pickle
+        keep = {}
+        for k, v in out.items():
+            with contextlib.suppress(Exception):
                 pickle.dumps(v)
-                out[k] = v
-        except Exception:  # noqa: BLE001 - a setting that does not compare or pickle stays
-            continue
-    return out
+                keep[k] = v
+        return keep
 
 
 def current_writer():
@@ -134,8 +135,14 @@ class FigureWriter:
         self._started_at = 0.0
         self._threads: list[threading.Thread] = []
         self._next_id = 0
+        self._kill_lock = threading.Lock()
+        self._reaped = False  # the worker was stopped and its temporaries removed (once)
+        self._finished = False  # closed: later figures are written in the run's process
+        # POSIX only (sessions, inherited descriptors, SIGTERM raised inside the worker);
+        # elsewhere the figures are drawn in the run, as with PIEZOCTL_FIGURE_PROCESS=0
         self._disabled = (os.environ.get("PIEZOCTL_FIGURE_PROCESS", "1") == "0"
-                          or getattr(sys, "frozen", False) or not sys.executable)
+                          or os.name != "posix" or getattr(sys, "frozen", False)
+                          or not sys.executable)
 
     # --- the run's side ---------------------------------------------------------------------
     def submit(self, fig, out: Path, stem: str, layout: bool) -> list[Path]:
@@ -146,7 +153,7 @@ class FigureWriter:
         for p in paths:
             _check_confined(p)  # the worker writes where the run may write, nowhere else
         self._raise_failed()
-        if self._disabled or not self._start():
+        if self._disabled or self._finished or not self._start():
             return _write(fig, out, stem, layout)
         try:
             data = pickle.dumps(fig, protocol=pickle.HIGHEST_PROTOCOL)
@@ -159,7 +166,8 @@ class FigureWriter:
                 self._futures[job_id] = fut
                 self._unanswered[job_id] = (str(out), stem)
                 self._jobs.append((fut, data, out, stem, layout))
-                self._outbox.append((job_id, data, str(out), stem, layout))
+                self._outbox.append((job_id, data, str(out), stem, layout,
+                                     _matplotlib_settings()))
                 self._wake.notify_all()
                 return paths
         return _write(fig, out, stem, layout)
@@ -170,8 +178,7 @@ class FigureWriter:
         import piezoctl
 
         boot = {"path": [p for p in sys.path if p], "parent": os.getpid(),
-                "piezoctl": str(Path(piezoctl.__file__).resolve()),
-                "rc": _matplotlib_settings()}
+                "piezoctl": str(Path(piezoctl.__file__).resolve())}
         try:
             proc = subprocess.Popen(
                 [sys.executable, "-I", "-c", _BOOT], stdin=subprocess.PIPE,
@@ -192,7 +199,18 @@ class FigureWriter:
                 t.start()
         except RuntimeError:  # cannot start a thread (a process limit): no worker
             self._disabled = True
-            self._stop_worker(proc, kill=True)
+            with self._guard:
+                self._closing = True
+                self._wake.notify_all()
+            self._stop_worker(proc)
+            for t in self._threads:
+                if t.ident is not None:
+                    t.join(timeout=5)
+            for fh in (proc.stdin, proc.stdout):
+                with contextlib.suppress(OSError, ValueError):
+                    fh.close()
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(timeout=STOP_TIMEOUT)  # it ends at the end of its input
             self._proc = None
             return False
         return True
@@ -216,7 +234,7 @@ class FigureWriter:
                 proc.stdin.close()
 
     def _receive_loop(self, proc):
-        clean = False
+        ended = False
         try:
             first = _receive(proc.stdout)
             if not (isinstance(first, tuple) and first[:1] == ("ready",)):
@@ -225,7 +243,7 @@ class FigureWriter:
             while True:
                 msg = _receive(proc.stdout)
                 if msg is None:
-                    clean = True
+                    ended = True
                     return
                 job_id, error, warns = msg
                 with self._guard:
@@ -241,16 +259,20 @@ class FigureWriter:
         finally:
             with self._guard:
                 self._gone = True  # from now on the run writes its figures itself
+                clean = ended and not self._unanswered  # ended with every figure answered
                 closing = self._closing
-            if not (clean or closing):  # killed (and its temporaries removed) before the run
+            if not (clean or closing):  # stopped (and its temporaries removed) before the run
                 self._stop_worker(proc, kill=True)  # draws the same figures under those names
             self._abandon()
 
     def _abandon(self):
-        """The worker writes nothing more: its unanswered figures go back to the run."""
+        """The worker writes nothing more: its unanswered figures go back to the run (and
+        their temporary names with them)."""
         with self._guard:
             self._gone = True
             left, self._futures = list(self._futures.values()), {}
+            if self._reaped:
+                self._unanswered.clear()
         for fut in left:
             if fut.set_running_or_notify_cancel():
                 fut.set_exception(_WorkerGone())
@@ -311,21 +333,29 @@ class FigureWriter:
         self.close()
 
     def _stop_worker(self, proc, kill: bool = False):
-        if proc is None or proc.poll() is not None:
+        """SIGTERM (the worker stops at once and cleans up), or with ``kill`` the worker's
+        whole session killed, reaped and its temporary files removed: once, whichever thread
+        asks first (the others wait for it), and only then are its figures the run's."""
+        if proc is None:
             return
         import signal
 
-        with contextlib.suppress(OSError):
-            if kill:  # the worker's whole session: nothing of it keeps the answer pipe open
-                try:
+        if not kill:
+            if proc.poll() is None:
+                with contextlib.suppress(OSError):
+                    proc.send_signal(signal.SIGTERM)
+            return
+        with self._kill_lock:
+            if self._reaped:
+                return
+            if proc.returncode is None:  # not reaped yet: the pid is still the worker's
+                with contextlib.suppress(OSError):
+                    # the whole session: nothing of it keeps the answer pipe open
                     os.killpg(proc.pid, signal.SIGKILL)
-                except OSError:
-                    proc.kill()
-                proc.wait()
-                self._remove_temporaries()
-                self._abandon()
-            else:
-                proc.send_signal(signal.SIGTERM)
+            proc.wait()
+            self._remove_temporaries()
+            self._reaped = True
+        self._abandon()
 
     def _remove_temporaries(self):
         """The temporary files of figures a killed worker may have been writing."""
@@ -351,6 +381,7 @@ class FigureWriter:
             with contextlib.suppress(OSError, ValueError):
                 proc.stdin.close()
         self._proc = None
+        self._finished = True
         deadline = time.monotonic() + STOP_TIMEOUT
         interrupt = None
         while True:
@@ -368,6 +399,12 @@ class FigureWriter:
                 t.join(timeout=5)
         with contextlib.suppress(OSError, ValueError):
             proc.stdout.close()
+        with self._kill_lock:  # ended with figures unanswered (killed, crashed): no run is
+            if not self._reaped:  # drawing now, so their temporary names are the worker's
+                self._remove_temporaries()
+                self._reaped = True
+        with self._guard:
+            self._unanswered.clear()
         if interrupt is not None:
             raise interrupt
 
@@ -419,6 +456,7 @@ def serve(boot: dict) -> None:
     import warnings
 
     def on_term(signum, frame):
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # once: the clean-up must not be cut
         raise _Stop
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -434,15 +472,17 @@ def serve(boot: dict) -> None:
         from piezoctl.io.plots import _plt, _render
 
         plt = _plt()
-        for k, v in boot.get("rc", {}).items():
-            with contextlib.suppress(Exception):
-                plt.rcParams[k] = v
         _send(stdout, ("ready",))
         while True:
             job = _receive(stdin)
             if job is None or os.getppid() != boot["parent"]:  # the run ended, or died
                 return
-            job_id, data, out, stem, layout = job
+            job_id, data, out, stem, layout, rc = job
+            with warnings.catch_warnings():  # the run's settings, as it would draw with them
+                warnings.simplefilter("ignore")
+                for k, v in rc.items():
+                    with contextlib.suppress(Exception):
+                        plt.rcParams[k] = v
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
                 try:
@@ -450,11 +490,22 @@ def serve(boot: dict) -> None:
                     error = None
                 except Exception as exc:  # noqa: BLE001 - sent back to the run, raised there
                     error = _transportable(exc)
-            warns = [(str(w.message), w.category.__name__, w.filename, w.lineno)
+            warns = [(str(w.message), _builtin_category(w.category), w.filename, w.lineno)
                      for w in caught]
             _send(stdout, (job_id, error, warns))
     except (_Stop, BrokenPipeError, OSError, EOFError):
         return
+
+
+def _builtin_category(cat) -> str:
+    """The nearest built-in warning class of ``cat`` (numpy's ComplexWarning is a
+    RuntimeWarning: the boundary's strict mode must see it as one)."""
+    import builtins
+
+    for c in getattr(cat, "__mro__", ()):
+        if getattr(builtins, c.__name__, None) is c and issubclass(c, Warning):
+            return c.__name__
+    return "UserWarning"
 
 
 def _transportable(exc: Exception) -> Exception:
