@@ -359,6 +359,7 @@ class FigureWriter:
 
     def _remove_temporaries(self):
         """The temporary files of figures a killed worker may have been writing."""
+        from piezoctl.io.output import temporary_name
         from piezoctl.io.plots import FORMATS
 
         with self._guard:
@@ -366,7 +367,7 @@ class FigureWriter:
         for out, stem in pending:
             for ext in FORMATS:
                 with contextlib.suppress(OSError):
-                    os.unlink(Path(out) / f".{stem}.tmp.{ext}")
+                    os.unlink(temporary_name(Path(out) / f"{stem}.{ext}"))
 
     def close(self):
         """Close the worker's input and wait for it to end (bounded; a second interrupt does

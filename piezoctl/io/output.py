@@ -96,18 +96,28 @@ def atomic_path(path: str | Path):
     check_interrupted()
     path = Path(path)
     _check_confined(path)
-    tmp = path.parent / f".{path.stem}.tmp{path.suffix}"
+    tmp = temporary_name(path)
     try:
         yield tmp
         os.replace(tmp, path)
     except BaseException as exc:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        if isinstance(exc, OSError):
-            raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
+        _failed_write(path, tmp, exc)
         raise
+
+
+def temporary_name(path: Path) -> Path:
+    """The temporary name :func:`atomic_path` writes ``path`` under (``.stem.tmp.ext``: hidden,
+    and not a name any result file has)."""
+    return path.parent / f".{path.stem}.tmp{path.suffix}"
+
+
+def _failed_write(path: Path, tmp, exc: BaseException):
+    """A write of ``path`` failed: its temporary file removed, an OSError raised as an
+    OutputError naming the file (anything else is re-raised by the caller)."""
+    with contextlib.suppress(OSError):
+        os.unlink(tmp)
+    if isinstance(exc, OSError):
+        raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:
@@ -136,12 +146,7 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException as exc:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        if isinstance(exc, OSError):
-            raise OutputError(f"{path}: cannot write: {exc.strerror or exc}") from None
+        _failed_write(path, tmp, exc)
         raise
     return path
 

@@ -63,34 +63,34 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 
 from piezoctl.errors import InputError
+from piezoctl.stages.bimorph import Bimorph as _B
 
 
 # --- the actuator's parameters -----------------------------------------------------------------
 @dataclass(frozen=True)
 class ActuatorModel:
-    """Parameters of the simulated bimorph (defaults: :class:`piezoctl.stages.bimorph.Bimorph`)."""
+    """Parameters of the simulated bimorph (defaults: those of
+    :class:`piezoctl.stages.bimorph.Bimorph`, taken from it)."""
 
-    k: float = 410.0
-    a0: float = 2.08e7
-    a1: float = 57.5
-    zero: float = 39850.0
-    delay: float = 2e-4           # s, sensor
-    noise: float = 0.01           # um, standard deviation at the ADC
-    hysteresis: bool = True
-    alpha: float = 0.12
-    beta: float = 0.015
-    gamma: float = 0.005
-    creep: bool = True
-    creep_gain: float = 0.03
-    creep_tau: float = 0.3        # s
+    k: float = _B.k
+    a0: float = _B.a0
+    a1: float = _B.a1
+    zero: float = _B.zero
+    delay: float = _B.delay
+    noise: float = _B.noise
+    hysteresis: bool = _B.hysteresis
+    alpha: float = _B.alpha
+    beta: float = _B.beta
+    gamma: float = _B.gamma
+    creep: bool = _B.creep
+    creep_gain: float = _B.creep_gain
+    creep_tau: float = _B.creep_tau
 
     @classmethod
     def from_bimorph(cls, b=None, **overrides) -> "ActuatorModel":
         """The parameters of a :class:`~piezoctl.stages.bimorph.Bimorph` (default instance)."""
         if b is None:
-            from piezoctl.stages.bimorph import Bimorph
-
-            b = Bimorph()
+            b = _B()
         vals = {f.name: getattr(b, f.name) for f in fields(cls)}
         vals.update(overrides)
         return cls(**vals)
